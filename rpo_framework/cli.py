@@ -1,0 +1,150 @@
+"""The ``rpo`` command line: plugins, validate, plan, run.
+
+Errors a user can cause are printed as one message (no traceback) with exit status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from . import __version__
+from .errors import RpoError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="rpo: plan and execute long-horizon manipulation of rigid point-cloud objects.")
+out = Console()
+err = Console(stderr=True)
+
+SetOpt = typer.Option(None, "--set", help="Override a task value: dotted.key=value (repeatable).")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"rpo {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """rpo: plan and execute long-horizon manipulation of rigid point-cloud objects."""
+
+
+@app.command()
+def plugins(as_json: bool = typer.Option(False, "--json", help="Print a JSON list of {kind, name, distribution, version}.")) -> None:
+    """List every plugin (backends, skills, samplers, preconditions) and any that failed to load."""
+    from .registry import get_registry
+
+    reg = get_registry()
+    infos = reg.plugins()
+    if as_json:
+        typer.echo(json.dumps([i.as_dict() for i in infos], indent=2))
+    else:
+        table = Table(title="rpo plugins")
+        for col in ("kind", "name", "distribution", "version"):
+            table.add_column(col)
+        for i in infos:
+            table.add_row(i.kind, i.name, i.distribution, i.version)
+        out.print(table)
+    for e in reg.errors:
+        err.print(f"[yellow]warning:[/] {e.error}")
+
+
+@app.command()
+def validate(task: Path = typer.Argument(..., help="Task YAML file."), set_: Optional[List[str]] = SetOpt) -> None:
+    """Check a task file (schema, references and plugin names); exit 2 listing every problem."""
+    from .registry import get_registry
+    from .task import load_task
+
+    t = load_task(task, set_ or [], registry=get_registry())
+    typer.echo(f"{task}: valid task {t.name!r} ({len(t.skeleton)} steps: {' -> '.join(t.skill_names())})")
+
+
+def _load(task: Path, set_: list[str] | None, seed: int | None):
+    from .registry import get_registry
+    from .task import load_task
+
+    reg = get_registry()
+    t = load_task(task, set_ or [], registry=reg)
+    return t, reg, (t.planner.seed if seed is None else seed)
+
+
+def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, as_json: bool,
+                 execute: bool) -> None:
+    from .report import print_report, write_outputs
+    from .session import run_task
+
+    t, reg, seed = _load(task, set_, seed)
+    out_dir = out_dir or Path("runs") / f"{t.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    console = err if as_json else out
+    with console.status(f"[bold]{t.name}[/]: building the scene…") as status:
+        def progress(info: dict) -> None:
+            status.update(f"[bold]{t.name}[/]: planning — pass {info['pass']}, step {info['step'] + 1}/{len(t.skeleton)}, "
+                          f"samples {info['samples']}, buffers {info['buffers']}, {info['elapsed_s']:.1f} s")
+
+        def on_step(o) -> None:
+            status.update(f"[bold]{t.name}[/]: executed step {o.step + 1} ({o.skill})")
+
+        report = run_task(t, reg, seed=seed, execute=execute, progress=progress, on_step=on_step)
+    write_outputs(report, out_dir)
+    if as_json:
+        data = report.as_dict()
+        data["out"] = str(out_dir)
+        typer.echo(json.dumps(data, indent=2))
+    else:
+        print_report(report, console, executed=execute, out_dir=out_dir)
+    ok = report.success if execute else bool(report.plan and report.plan.found)
+    raise typer.Exit(0 if ok else 1)
+
+
+@app.command()
+def plan(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
+         set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder."),
+         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+    """Build the scene, observe and plan; do not execute."""
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=False)
+
+
+@app.command()
+def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
+        set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/<task>-<time>/)."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+    """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        app(args=argv, standalone_mode=False)
+    except RpoError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return RpoError.exit_code
+    except typer.Exit as exc:
+        return exc.exit_code
+    except SystemExit as exc:  # click's own usage errors
+        return int(exc.code or 0)
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        return 130
+    except Exception as exc:
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            return exc.exit_code
+        if isinstance(exc, click.exceptions.Abort):
+            return 1
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

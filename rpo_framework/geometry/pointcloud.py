@@ -1,0 +1,187 @@
+"""Point-cloud utilities: sampling, features, normals, planes, boxes, ray contact.
+
+Clouds are (N, 3) float64 arrays in metres. Open3D is reached only via
+:func:`rpo_framework.geometry._open3d.import_open3d`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._open3d import import_open3d
+from .se3 import make_transform, transform_points, transform_vectors
+
+
+def _as_cloud(P) -> np.ndarray:
+    P = np.asarray(P, float)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"expected points of shape (N, 3), got {P.shape}")
+    return P
+
+
+def _o3d_cloud(P):
+    o3d = import_open3d()
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(_as_cloud(P)))
+
+
+def downsample_uniform(P, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniform random subset (n, 3) of ``P`` (N, 3); with replacement only when N < n."""
+    P = _as_cloud(P)
+    if len(P) == 0:
+        raise ValueError("cannot downsample an empty cloud")
+    return P[rng.choice(len(P), size=n, replace=len(P) < n)]
+
+
+def centered_features(P) -> np.ndarray:
+    """The paper's X̄ = (p_i - c) ⊕ c with c the mean: (N, 3) -> (N, 6), (B, N, 3) -> (B, N, 6)."""
+    P = np.asarray(P, float)
+    c = P.mean(axis=-2, keepdims=True)
+    return np.concatenate([P - c, np.broadcast_to(c, P.shape)], axis=-1)
+
+
+def estimate_normals(P, k: int = 20) -> np.ndarray:
+    """Unit normals (N, 3) from Open3D KNN (k neighbours), flipped to point away from the centroid."""
+    o3d = import_open3d()
+    P = _as_cloud(P)
+    pcd = _o3d_cloud(P)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=k))
+    N = np.asarray(pcd.normals).copy()
+    flip = np.einsum("ij,ij->i", N, P - P.mean(axis=0)) < 0
+    N[flip] *= -1
+    return N
+
+
+@dataclass(eq=False)
+class Plane:
+    """Plane ``normal · x + offset = 0``; ``indices`` (K,) index the inliers of the source cloud."""
+
+    normal: np.ndarray  # (3,) unit, outward
+    offset: float  # d in n·x + d = 0
+    indices: np.ndarray  # (K,) int
+    centroid: np.ndarray  # (3,) mean of the inliers
+
+    def transformed(self, T) -> "Plane":
+        """The plane moved by (4,4) ``T`` (indices unchanged)."""
+        n = transform_vectors(T, self.normal)
+        c = transform_points(T, self.centroid)
+        return Plane(n, float(-n @ c), self.indices, c)
+
+
+def segment_planes(
+    P,
+    normals=None,
+    max_planes: int = 6,
+    distance: float = 0.005,
+    min_points: int = 30,
+    rng_seed: int = 0,
+) -> list[Plane]:
+    """Iterative RANSAC planes in ``P`` (N, 3), largest first, normals oriented outward.
+
+    Each round runs Open3D ``segment_plane`` on the remaining points, refits the plane to
+    its inliers (SVD) and removes them. When ``normals`` (N, 3) are given, inliers whose
+    normal is more than 30° off the plane normal (e.g. edge points of a neighbouring face)
+    are left for later rounds. Stops after ``max_planes`` or when fewer than
+    ``min_points`` points remain or are found.
+    """
+    o3d = import_open3d()
+    P = _as_cloud(P)
+    normals = None if normals is None else np.asarray(normals, float)
+    o3d.utility.random.seed(int(rng_seed))
+    centre = P.mean(axis=0) if len(P) else np.zeros(3)
+    remaining = np.arange(len(P))
+    planes: list[Plane] = []
+    while len(planes) < max_planes and len(remaining) >= max(min_points, 3):
+        model, inl = _o3d_cloud(P[remaining]).segment_plane(distance, 3, 1000)
+        idx = remaining[np.asarray(inl, int)]
+        n = np.asarray(model[:3], float) / np.linalg.norm(model[:3])
+        if normals is not None:
+            idx = idx[np.abs(normals[idx] @ n) > np.cos(np.radians(30.0))]
+        if len(idx) < min_points:
+            break
+        c = P[idx].mean(axis=0)
+        n = np.linalg.svd(P[idx] - c, full_matrices=False)[2][-1]
+        if n @ (c - centre) < 0:
+            n = -n
+        planes.append(Plane(n, float(-n @ c), idx, c))
+        remaining = np.setdiff1d(remaining, idx, assume_unique=True)
+    return planes
+
+
+def opposite_plane(planes: list[Plane], i: int, angle_tol_deg: float = 20.0) -> int | None:
+    """Index of the plane whose normal is most anti-parallel to ``planes[i]``'s, within the tolerance."""
+    best, best_dot = None, -np.cos(np.radians(angle_tol_deg))
+    for j, plane in enumerate(planes):
+        d = float(plane.normal @ planes[i].normal)
+        if j != i and d <= best_dot:
+            best, best_dot = j, d
+    return best
+
+
+def oriented_bounding_box(P) -> tuple[np.ndarray, np.ndarray]:
+    """OBB of ``P`` (N, 3) -> (T_box (4,4) centre/axes, right-handed; extents (3,) full side lengths).
+
+    Fits Open3D's minimal and PCA-based OBBs (their ``robust`` variants for flat or linear
+    clouds), drops any that fail or do not contain the points, and keeps the smallest.
+    """
+    P = _as_cloud(P)
+    if len(P) < 4:
+        raise ValueError("an oriented bounding box needs at least 4 points")
+    pcd, centre = _o3d_cloud(P), P.mean(axis=0)
+    sv = np.linalg.svd(P - centre, compute_uv=False)
+    robust = bool(sv[-1] <= 1e-9 * max(sv[0], 1e-12))  # degenerate: qhull needs joggling
+    tol = 1e-6 + 1e-3 * float(np.ptp(P, axis=0).max())
+    best = None
+    for method in (pcd.get_minimal_oriented_bounding_box, pcd.get_oriented_bounding_box):
+        try:
+            box = method(robust=robust)
+        except RuntimeError:
+            continue
+        R, c, e = np.array(box.R, float), np.array(box.center, float), np.array(box.extent, float)
+        if np.any(np.abs((P - c) @ R) > e / 2 + tol):
+            continue
+        key = (float(np.prod(e)), float(e.sum()))
+        if best is None or key < best[0]:
+            best = (key, R, c, e)
+    if best is None:
+        raise ValueError("cannot fit an oriented bounding box to this cloud")
+    _, R, c, e = best
+    if np.linalg.det(R) < 0:
+        R[:, 2] *= -1
+    return make_transform(R, c), e
+
+
+def box_surface_points(T_box, extents, spacing: float) -> np.ndarray:
+    """Grid points (M, 3) with ~``spacing`` pitch on the 6 faces of a box (pose (4,4), extents (3,))."""
+    e = np.asarray(extents, float)
+    faces = []
+    for a in range(3):
+        b, c = [k for k in range(3) if k != a]
+        u = np.linspace(-e[b] / 2, e[b] / 2, max(2, int(np.ceil(e[b] / spacing)) + 1))
+        v = np.linspace(-e[c] / 2, e[c] / 2, max(2, int(np.ceil(e[c] / spacing)) + 1))
+        U, V = np.meshgrid(u, v, indexing="ij")
+        for s in (-1.0, 1.0):
+            F = np.zeros((U.size, 3))
+            F[:, a], F[:, b], F[:, c] = s * e[a] / 2, U.ravel(), V.ravel()
+            faces.append(F)
+    return transform_points(T_box, np.concatenate(faces))
+
+
+def nearest_along_ray(P, origin, direction, max_dist: float = 0.1, step: float = 0.001):
+    """Contact refinement: the cloud point (3,) closest to the line ``origin + t·direction``.
+
+    Samples ``t`` in [-max_dist, max_dist] every ``step``, queries the nearest cloud point of
+    each sample (cKDTree) and returns the one at minimum distance; None for an empty cloud.
+    """
+    P = np.asarray(P, float).reshape(-1, 3)
+    if len(P) == 0:
+        return None
+    d = np.asarray(direction, float)
+    if np.linalg.norm(d) < 1e-12:
+        raise ValueError("ray direction must be non-zero")
+    t = np.arange(-max_dist, max_dist + step / 2, step)
+    samples = np.asarray(origin, float) + t[:, None] * (d / np.linalg.norm(d))
+    dist, idx = cKDTree(P).query(samples)
+    return P[idx[np.argmin(dist)]].copy()

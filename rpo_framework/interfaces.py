@@ -1,0 +1,368 @@
+"""Abstract interfaces and value types shared by the core and every plugin.
+
+Conventions (see DESIGN.md):
+
+* Poses and transforms are 4x4 homogeneous ``numpy`` arrays (float64) in the world frame
+  (z up, table top at z = 0.1). 7-vectors are ``(x, y, z, qx, qy, qz, qw)``;
+  :mod:`rpo_framework.geometry` is the one place that converts.
+* ``T_o`` is a *relative* object transform applied in the world frame: a cloud ``X`` becomes
+  ``T_o @ X``. ``T_pc`` is the world pose of a palm tip frame (``yumi_tip_*``) at first
+  contact. The gel pad's outward normal is the tip frame's ``-y`` axis: at contact the
+  object lies on the ``-y`` side of ``T_pc`` and the palm presses along ``-y``.
+* Arms are named ``"left"`` and ``"right"``.
+* Every random draw uses a ``numpy.random.Generator`` handed down from the task seed.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal, Sequence
+
+import numpy as np
+
+Arm = Literal["left", "right"]
+ARMS: tuple[Arm, Arm] = ("left", "right")
+
+#: Axis index of the tip frame normal to the gel pad. The pad's outward normal is ``-y``
+#: of the tip frame, so ``-T_pc[:3, 1]`` points from the palm into the object.
+PALM_NORMAL_AXIS = 1
+
+
+# ----------------------------------------------------------------------------- value types
+
+
+class FailureMode(str, enum.Enum):
+    """Why a sample was rejected; the planner counts samples by these."""
+
+    PRECONDITION = "precondition"
+    COLLIDING_START = "colliding_start"
+    COLLIDING_GOAL = "colliding_goal"
+    INFEASIBLE_PATH = "infeasible_path"
+    NO_SAMPLE = "no_sample"  # the sampler returned fewer proposals than asked for
+
+
+@dataclass(frozen=True)
+class SkillParams:
+    """One proposal for a skill: subgoal, contacts and (optionally) the contact mask.
+
+    Attributes:
+        T_o: 4x4 relative object transform (world frame).
+        T_pc: contact pose of each palm used, keyed by arm name.
+        mask: optional boolean array over the (downsampled) cloud: points that end on
+            the support surface after ``T_o``.
+        target_surface: name of the surface the object rests on after the skill.
+        info: free-form diagnostics from the sampler.
+    """
+
+    T_o: np.ndarray
+    T_pc: dict[str, np.ndarray]
+    mask: np.ndarray | None = None
+    target_surface: str | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def with_subgoal(self, T_o: np.ndarray) -> "SkillParams":
+        return SkillParams(T_o=np.asarray(T_o, float), T_pc=self.T_pc, mask=self.mask,
+                           target_surface=self.target_surface, info=self.info)
+
+
+@dataclass(frozen=True)
+class CloudState:
+    """The object's point cloud at one node of the search.
+
+    ``points`` is the dense segmented cloud, ``points_ds`` its fixed-size downsampled
+    version (N = 100 for learned models), ``T_from_root`` the accumulated transform from
+    the observed cloud, so that ``points == transform(T_from_root, root.points)``.
+    Samplers may cache per-object work keyed by ``root_id`` and move it with
+    ``T_from_root`` instead of recomputing it.
+    """
+
+    points: np.ndarray
+    points_ds: np.ndarray
+    T_from_root: np.ndarray
+    root_id: int = 0
+    surface: str | None = None  # surface the object is believed to rest on
+
+    def transformed(self, T: np.ndarray, surface: str | None = None) -> "CloudState":
+        from .geometry import transform_points
+
+        return CloudState(
+            points=transform_points(T, self.points),
+            points_ds=transform_points(T, self.points_ds),
+            T_from_root=np.asarray(T, float) @ self.T_from_root,
+            root_id=self.root_id,
+            surface=surface if surface is not None else self.surface,
+        )
+
+
+@dataclass(frozen=True)
+class Feasibility:
+    """Result of FeasibleMotion: ``ok`` or the failure mode and a human-readable reason."""
+
+    ok: bool
+    mode: FailureMode | None = None
+    reason: str = ""
+    stage: int = 0  # 1: start/goal collisions checked, 2: full path checked
+    motion: Any = None  # the SkillMotion that was checked, reusable for execution
+
+    @classmethod
+    def success(cls, motion: Any = None) -> "Feasibility":
+        return cls(ok=True, stage=2, motion=motion)
+
+    @classmethod
+    def failure(cls, mode: FailureMode, reason: str, stage: int) -> "Feasibility":
+        return cls(ok=False, mode=mode, reason=reason, stage=stage)
+
+
+@dataclass(frozen=True)
+class PreconditionResult:
+    ok: bool
+    reason: str = ""
+
+
+@dataclass
+class Observation:
+    """What the cameras see: segmented object cloud and one cloud per surface."""
+
+    object_points: np.ndarray  # (M, 3) fused, segmented, dense
+    object_points_ds: np.ndarray  # (N, 3) uniformly downsampled
+    surface_points: dict[str, np.ndarray]  # surface name -> (K, 3)
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class JointTrajectory:
+    """A time-parametrised trajectory of both arms.
+
+    ``q`` has shape ``(T, 14)``: the 7 left joints then the 7 right joints, in the robot's
+    ``arm_joint_order``; ``dt`` is the time between waypoints in seconds.
+    """
+
+    q: np.ndarray
+    dt: float = 0.02
+    label: str = ""
+
+
+@dataclass
+class ExecutionResult:
+    """Outcome of executing a skill (or a trajectory) in physics."""
+
+    ok: bool
+    object_pose_before: np.ndarray | None = None
+    object_pose_after: np.ndarray | None = None
+    achieved_T_o: np.ndarray | None = None
+    error_cm: float = float("nan")
+    error_deg: float = float("nan")
+    contact_kept: bool = True
+    reason: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class CollisionReport:
+    """Result of a collision query at one configuration."""
+
+    collides: bool
+    pairs: list[tuple[str, str]] = field(default_factory=list)
+
+    def __bool__(self) -> bool:  # truthy when colliding
+        return self.collides
+
+
+# ------------------------------------------------------------------------ plugin interfaces
+
+
+class Robot(abc.ABC):
+    """Kinematics and collision queries of the bimanual robot in the current scene.
+
+    A configuration ``q`` is a ``(14,)`` array: left arm joints then right arm joints
+    (``arm_slice(arm)`` selects one arm). The palm compliance joints are not part of it.
+    """
+
+    arms: ClassVar[tuple[str, ...]] = ARMS
+
+    @staticmethod
+    def arm_slice(arm: str) -> slice:
+        return slice(0, 7) if arm == "left" else slice(7, 14)
+
+    @abc.abstractmethod
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits, ``(14,)`` each."""
+
+    @abc.abstractmethod
+    def home(self) -> np.ndarray:
+        """The home configuration ``(14,)``."""
+
+    @abc.abstractmethod
+    def fk(self, arm: str, q_arm: np.ndarray) -> np.ndarray:
+        """World pose (4x4) of the arm's tip frame at the 7 joint values ``q_arm``."""
+
+    @abc.abstractmethod
+    def ik(self, arm: str, T_tip: np.ndarray, seed: np.ndarray | None = None) -> np.ndarray | None:
+        """Joint values (7,) that put the tip at ``T_tip``, within limits and verified by
+        FK (2 mm / 2 deg), seeded from ``seed``; ``None`` when unreachable."""
+
+    @abc.abstractmethod
+    def in_collision(self, q: np.ndarray, allow: Sequence[tuple[str, str]] = (),
+                     check_object: bool = True) -> CollisionReport:
+        """Collisions of the robot at ``q`` with the surfaces, the object and itself.
+
+        ``allow`` names pairs that may touch, e.g. ``("palm_right", "object")``; names are
+        ``"arm_left"``, ``"arm_right"``, ``"palm_left"``, ``"palm_right"``, ``"object"``,
+        ``"robot_body"`` and the surface names.
+        """
+
+    @abc.abstractmethod
+    def path_in_collision(self, path: np.ndarray, allow: Sequence[tuple[str, str]] = (),
+                          check_object: bool = True, max_step: float = 0.05) -> CollisionReport:
+        """Check a joint path ``(T, 14)`` by interpolating at most ``max_step`` rad apart."""
+
+    @abc.abstractmethod
+    def plan_transit(self, arm: str, q_start: np.ndarray, q_goal: np.ndarray,
+                     timeout: float = 2.0, check_object: bool = True) -> np.ndarray | None:
+        """Collision-free joint path ``(T, 14)`` moving only ``arm`` (OMPL RRTConnect and
+        simplification); ``None`` when none is found within ``timeout``."""
+
+
+class Backend(abc.ABC):
+    """A physics simulator that can build a task's scene, see it and execute in it."""
+
+    name: ClassVar[str]
+
+    @abc.abstractmethod
+    def build_scene(self, task: Any) -> None:
+        """Create the robot, surfaces and object of ``task`` (an :class:`rpo_framework.task.Task`)."""
+
+    @abc.abstractmethod
+    def reset(self, seed: int | None = None) -> None:
+        """Put the world back to the scene's start state."""
+
+    @abc.abstractmethod
+    def observe(self) -> Observation:
+        """Render the cameras and return the segmented clouds."""
+
+    @abc.abstractmethod
+    def object_pose(self) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def set_object_pose(self, T: np.ndarray) -> None: ...
+
+    @property
+    @abc.abstractmethod
+    def robot(self) -> Robot: ...
+
+    @abc.abstractmethod
+    def surfaces(self) -> dict[str, Any]:
+        """Surface name -> geometric description (``Surface`` of the task, world frame)."""
+
+    @abc.abstractmethod
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        """Run a joint trajectory under position control, with the palm compliance active."""
+
+    @abc.abstractmethod
+    def robot_configuration(self) -> np.ndarray:
+        """Current joint values (14,)."""
+
+    @abc.abstractmethod
+    def set_robot_configuration(self, q: np.ndarray) -> None:
+        """Teleport the robot's joints (for resets and checks, never the object)."""
+
+    @abc.abstractmethod
+    def step(self, seconds: float) -> None:
+        """Advance the simulation holding the current joint targets."""
+
+    @abc.abstractmethod
+    def contacts(self, a: str, b: str) -> int:
+        """Number of contact points between two named bodies (see ``Robot.in_collision``)."""
+
+    @abc.abstractmethod
+    def snapshot(self) -> Any: ...
+
+    @abc.abstractmethod
+    def restore(self, snapshot: Any) -> None: ...
+
+    def render(self, width: int = 640, height: int = 480) -> np.ndarray | None:
+        """An RGB picture of the scene (H, W, 3) uint8, or ``None`` if the backend cannot."""
+        return None
+
+    def close(self) -> None:
+        """Release the simulator."""
+
+
+class Skill(abc.ABC):
+    """A manipulation primitive that keeps sticking contact with the object.
+
+    Subclasses declare ``name``, the ``arms`` they use and whether their subgoals live in
+    ``"SE2"`` (planar, on the surface) or ``"SE3"``.
+    """
+
+    name: ClassVar[str]
+    arms: ClassVar[tuple[str, ...]]
+    subgoal_space: ClassVar[Literal["SE2", "SE3"]]
+
+    def __init__(self, **settings: Any):
+        self.settings = settings
+
+    @abc.abstractmethod
+    def feasible(self, params: SkillParams, cloud: CloudState, backend: Backend) -> Feasibility:
+        """FeasibleMotion in two stages (start/goal collisions, then the whole path).
+
+        Must leave the world exactly as it found it.
+        """
+
+    @abc.abstractmethod
+    def execute(self, params: SkillParams, cloud: CloudState, backend: Backend,
+                feasibility: Feasibility | None = None) -> ExecutionResult:
+        """Execute in physics; the object moves only through frictional contact."""
+
+
+@dataclass
+class SampleContext:
+    """What a sampler may know beyond the cloud.
+
+    Attributes:
+        step: index of the skeleton step (0-based); ``last`` when it is the final one.
+        rng: the planner's generator; samplers draw only from it.
+        surfaces: surface name -> task ``Surface`` (geometry of support surfaces).
+        surface_points: surface name -> observed surface cloud (ICP targets).
+        target_surface: where the object must rest after this step (``None``: the surface
+            it is on now).
+        fixed_subgoal: on the final step, the analytic ``T_o`` the planner will use;
+            samplers may use it to choose compatible contacts.
+        backend: the backend, for samplers that are allowed privileged state (``oracle``).
+    """
+
+    step: int
+    last: bool
+    rng: np.random.Generator
+    surfaces: dict[str, Any] = field(default_factory=dict)
+    surface_points: dict[str, np.ndarray] = field(default_factory=dict)
+    target_surface: str | None = None
+    fixed_subgoal: np.ndarray | None = None
+    backend: Backend | None = None
+
+
+class Sampler(abc.ABC):
+    """Proposes skill parameters from a point cloud, in batches."""
+
+    name: ClassVar[str]
+
+    def __init__(self, **settings: Any):
+        self.settings = settings
+
+    @abc.abstractmethod
+    def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
+        """Return up to ``n`` proposals for ``skill`` on ``cloud``."""
+
+
+class Precondition(abc.ABC):
+    """A cheap test on a node's cloud before any sampling (e.g. the object is on the table)."""
+
+    name: ClassVar[str]
+
+    def __init__(self, **settings: Any):
+        self.settings = settings
+
+    @abc.abstractmethod
+    def check(self, cloud: CloudState, context: SampleContext) -> PreconditionResult: ...

@@ -1,0 +1,241 @@
+"""Algorithm 1 of the paper (appendix, "Sampling-based Planning Algorithm").
+
+One buffer of search nodes per skeleton step; the root node (the observed cloud, identity
+transform) starts in ``B_1``. Each pass over the skeleton draws at most ``K_max`` samples per
+step: a node is popped uniformly at random from ``B_t``, its cloud is checked against the
+step's preconditions, a sampler proposes ``(T_o, T_pc)`` conditioned on the cloud (on the
+last step ``T_o`` is replaced by the analytic ``T_des · (∏ T_o)^-1``), the skill checks
+FeasibleMotion in two stages, and a feasible child (the cloud moved by ``T_o``) joins
+``B_{t+1}``. A feasible last step ends the search; the plan is read back along the parents.
+When a pass ends without a plan the search starts again at step 1, so new start clouds keep
+entering the buffers, until the timeout.
+
+Samplers are asked for batches: the ``K_max`` pops of one step are grouped by node and each
+node's proposals come from one ``sample(..., n)`` call.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .geometry import invert
+from .interfaces import (Backend, CloudState, FailureMode, Feasibility, Precondition, SampleContext, Sampler,
+                         Skill, SkillParams)
+
+
+@dataclass
+class PlanNode:
+    """A node of the search: a cloud, the parameters that produced it and its parent."""
+
+    cloud: CloudState
+    params: SkillParams | None = None
+    parent: "PlanNode | None" = None
+    step: int = -1  # skeleton step that produced this node (-1: root)
+    feasibility: Feasibility | None = None
+
+
+@dataclass
+class StepSpec:
+    """What the planner composes for one skeleton step."""
+
+    skill: Skill
+    sampler: Sampler
+    preconditions: Sequence[Precondition] = ()
+    target_surface: str | None = None
+
+
+@dataclass
+class PlanStep:
+    skill: str
+    params: SkillParams
+    cloud_before: CloudState
+    cloud_after: CloudState
+    feasibility: Feasibility | None = None
+
+
+@dataclass
+class PlanStats:
+    """What the search did: samples per step, checks per stage, failures by mode, times."""
+
+    samples_per_step: list[int]
+    checks_stage1: int = 0
+    checks_stage2: int = 0
+    failures: Counter = field(default_factory=Counter)
+    passes: int = 0
+    sampling_time_s: float = 0.0
+    checking_time_s: float = 0.0
+    planning_time_s: float = 0.0
+    buffer_sizes: list[int] = field(default_factory=list)
+    timed_out: bool = False
+
+    @property
+    def samples(self) -> int:
+        return int(sum(self.samples_per_step))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "samples": self.samples,
+            "samples_per_step": list(self.samples_per_step),
+            "checks": {"stage1": self.checks_stage1, "stage2": self.checks_stage2},
+            "failures": {m.value: int(self.failures.get(m, 0)) for m in FailureMode},
+            "passes": self.passes,
+            "sampling_time_s": round(self.sampling_time_s, 4),
+            "checking_time_s": round(self.checking_time_s, 4),
+            "planning_time_s": round(self.planning_time_s, 4),
+            "buffer_sizes": list(self.buffer_sizes),
+            "timed_out": self.timed_out,
+        }
+
+
+@dataclass
+class Plan:
+    found: bool
+    steps: list[PlanStep]
+    stats: PlanStats
+    reason: str = ""
+
+    def total_transform(self) -> np.ndarray:
+        """∏ T_o over the steps (applied first to last)."""
+        T = np.eye(4)
+        for s in self.steps:
+            T = s.params.T_o @ T
+        return T
+
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+def plan(
+    root: CloudState,
+    T_des: np.ndarray,
+    steps: Sequence[StepSpec],
+    backend: Backend | None,
+    *,
+    k_max: int = 10,
+    timeout_s: float = 300.0,
+    rng: np.random.Generator | None = None,
+    surfaces: dict[str, Any] | None = None,
+    surface_points: dict[str, np.ndarray] | None = None,
+    progress: ProgressFn | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Plan:
+    """Search for feasible ``(T_o, T_pc)`` for every step of the skeleton (Algorithm 1).
+
+    Args:
+        root: the observed object cloud (``T_from_root`` = identity).
+        T_des: desired world-frame object transform; a found plan's subgoals compose to it.
+        steps: one :class:`StepSpec` per skeleton step.
+        backend: handed to skills for FeasibleMotion (and to privileged samplers).
+        k_max: maximum samples per step per pass.
+        timeout_s: wall-clock budget; the search returns a failure when it is spent.
+        rng: the only source of randomness (buffer pops; handed to samplers).
+        progress: called after every step of every pass with a dict of counters.
+
+    Returns:
+        A :class:`Plan`; ``found`` is False on timeout, with the statistics so far.
+    """
+    if not steps:
+        raise ValueError("the plan skeleton is empty")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    T_des = np.asarray(T_des, float)
+    n_steps = len(steps)
+    stats = PlanStats(samples_per_step=[0] * n_steps)
+    buffers: list[list[PlanNode]] = [[] for _ in range(n_steps)]
+    buffers[0].append(PlanNode(cloud=root))
+    t0 = clock()
+
+    def expired() -> bool:
+        return clock() - t0 > timeout_s
+
+    def finish(found: bool, final: PlanNode | None, reason: str) -> Plan:
+        stats.planning_time_s = clock() - t0
+        stats.buffer_sizes = [len(b) for b in buffers]
+        stats.timed_out = not found and reason == "timeout"
+        return Plan(found=found, steps=_backtrack(final, steps) if final else [], stats=stats, reason=reason)
+
+    while True:
+        stats.passes += 1
+        for t, spec in enumerate(steps):
+            last = t == n_steps - 1
+            if expired():
+                return finish(False, None, "timeout")
+            if not buffers[t]:
+                continue
+            # Pop K_max nodes and check their preconditions.
+            picks = rng.integers(len(buffers[t]), size=k_max)
+            popped = [buffers[t][i] for i in picks]
+            ctx_for: dict[int, SampleContext] = {}
+            wanted: dict[int, int] = {}
+            order: list[PlanNode] = []
+            for node in popped:
+                ctx = ctx_for.get(id(node))
+                if ctx is None:
+                    ctx = SampleContext(step=t, last=last, rng=rng, surfaces=surfaces or {},
+                                        surface_points=surface_points or {}, target_surface=spec.target_surface,
+                                        fixed_subgoal=(T_des @ invert(node.cloud.T_from_root)) if last else None,
+                                        backend=backend)
+                    ctx_for[id(node)] = ctx
+                reason = _failed_precondition(spec.preconditions, node.cloud, ctx)
+                stats.samples_per_step[t] += 1
+                if reason is not None:
+                    stats.failures[FailureMode.PRECONDITION] += 1
+                    continue
+                wanted[id(node)] = wanted.get(id(node), 0) + 1
+                order.append(node)
+            # One batched sampler call per distinct node.
+            proposals: dict[int, list[SkillParams]] = {}
+            for node in {id(n): n for n in order}.values():
+                ts = clock()
+                got = list(spec.sampler.sample(node.cloud, spec.skill, ctx_for[id(node)], wanted[id(node)]))
+                stats.sampling_time_s += clock() - ts
+                proposals[id(node)] = got[: wanted[id(node)]]
+            for node in order:
+                if expired():
+                    return finish(False, None, "timeout")
+                queue = proposals[id(node)]
+                if not queue:
+                    stats.failures[FailureMode.NO_SAMPLE] += 1
+                    continue
+                params = queue.pop(0)
+                if last:
+                    params = params.with_subgoal(ctx_for[id(node)].fixed_subgoal)
+                ts = clock()
+                feas = spec.skill.feasible(params, node.cloud, backend)
+                stats.checking_time_s += clock() - ts
+                stats.checks_stage1 += 1
+                stats.checks_stage2 += int(feas.stage >= 2)
+                if not feas.ok:
+                    stats.failures[feas.mode or FailureMode.INFEASIBLE_PATH] += 1
+                    continue
+                child = PlanNode(cloud=node.cloud.transformed(params.T_o, surface=spec.target_surface or node.cloud.surface),
+                                 params=params, parent=node, step=t, feasibility=feas)
+                if last:
+                    return finish(True, child, "")
+                buffers[t + 1].append(child)
+            if progress is not None:
+                progress({"pass": stats.passes, "step": t, "samples": stats.samples,
+                          "buffers": [len(b) for b in buffers], "elapsed_s": clock() - t0,
+                          "failures": {m.value: c for m, c in stats.failures.items()}})
+
+
+def _failed_precondition(preconditions: Sequence[Precondition], cloud: CloudState, ctx: SampleContext) -> str | None:
+    for pre in preconditions:
+        res = pre.check(cloud, ctx)
+        if not res.ok:
+            return f"{pre.name}: {res.reason}"
+    return None
+
+
+def _backtrack(final: PlanNode, steps: Sequence[StepSpec]) -> list[PlanStep]:
+    out: list[PlanStep] = []
+    node = final
+    while node.parent is not None:
+        out.append(PlanStep(skill=steps[node.step].skill.name, params=node.params, cloud_before=node.parent.cloud,
+                            cloud_after=node.cloud, feasibility=node.feasibility))
+        node = node.parent
+    return out[::-1]

@@ -1,0 +1,178 @@
+"""The plugin registry: a pluggy PluginManager over the ``rpo`` entry-point group.
+
+Built-in plugins (``rpo_plugins.*``) are declared in rpo's own ``pyproject.toml`` exactly
+as a third-party package declares its own, so both travel the same path. A plugin module
+that fails to import is recorded by name with the reason and the others still load.
+
+Set ``RPO_DISABLE_PLUGIN_AUTOLOAD=1`` to load no entry points (tests register their own).
+"""
+
+from __future__ import annotations
+
+import os
+import traceback
+from dataclasses import dataclass
+from importlib import metadata
+from typing import Any, Iterable
+
+import pluggy
+
+from . import hookspecs
+from .errors import RpoError
+
+KINDS = ("backend", "skill", "sampler", "precondition")
+_HOOKS = {
+    "backend": "rpo_register_backends",
+    "skill": "rpo_register_skills",
+    "sampler": "rpo_register_samplers",
+    "precondition": "rpo_register_preconditions",
+}
+ENTRY_POINT_GROUP = "rpo"
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    kind: str
+    name: str
+    distribution: str
+    version: str
+    cls: Any = None
+
+    def as_dict(self) -> dict[str, str]:
+        return {"kind": self.kind, "name": self.name, "distribution": self.distribution, "version": self.version}
+
+
+@dataclass(frozen=True)
+class PluginError:
+    entry_point: str
+    distribution: str
+    error: str
+
+
+class Registry:
+    """Plugins by kind and name."""
+
+    def __init__(self, load_entry_points: bool | None = None, plugins: Iterable[Any] = ()):
+        self.pm = pluggy.PluginManager(hookspecs.PROJECT)
+        self.pm.add_hookspecs(hookspecs)
+        self.errors: list[PluginError] = []
+        self._dist: dict[int, tuple[str, str]] = {}
+        if load_entry_points is None:
+            load_entry_points = not os.environ.get("RPO_DISABLE_PLUGIN_AUTOLOAD")
+        if load_entry_points:
+            self._load_entry_points()
+        for p in plugins:
+            self.register(p)
+        self._index: dict[str, dict[str, PluginInfo]] | None = None
+
+    # ---------------------------------------------------------------------- loading
+
+    def _load_entry_points(self) -> None:
+        for ep in sorted(metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+            dist = getattr(ep, "dist", None)
+            dname = dist.metadata["Name"] if dist is not None else "?"
+            dver = dist.version if dist is not None else "?"
+            try:
+                module = ep.load()
+            except Exception as exc:  # a broken plugin must not break the others
+                last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+                self.errors.append(PluginError(ep.name, dname, f"Error importing plugin {ep.name!r} ({ep.value}): {last}"))
+                continue
+            if self.pm.is_registered(module):
+                continue
+            self.register(module, name=f"{dname}:{ep.name}", distribution=(dname, dver))
+
+    def register(self, plugin: Any, name: str | None = None, distribution: tuple[str, str] | None = None) -> None:
+        """Register a plugin object (module or instance with hookimpls)."""
+        self.pm.register(plugin, name=name)
+        self.pm.check_pending()
+        self._dist[id(plugin)] = distribution or _guess_distribution(plugin)
+        self._index = None
+
+    def _build_index(self) -> dict[str, dict[str, PluginInfo]]:
+        index: dict[str, dict[str, PluginInfo]] = {k: {} for k in KINDS}
+        for kind, hook in _HOOKS.items():
+            caller = getattr(self.pm.hook, hook)
+            for impl in caller.get_hookimpls():
+                try:
+                    classes = impl.function() or []
+                except Exception as exc:
+                    self.errors.append(PluginError(impl.plugin_name, "?", f"plugin {impl.plugin_name!r} failed in {hook}: {exc}"))
+                    continue
+                dname, dver = self._dist.get(id(impl.plugin), ("?", "?"))
+                for cls in classes:
+                    name = getattr(cls, "name", None)
+                    if not isinstance(name, str) or not name:
+                        raise RpoError(f"{kind} {cls!r} from {impl.plugin_name} has no 'name' attribute")
+                    if name in index[kind]:
+                        other = index[kind][name]
+                        raise RpoError(f"two {kind} plugins are both named {name!r}: "
+                                       f"{other.cls.__module__}.{other.cls.__qualname__} ({other.distribution}) and "
+                                       f"{cls.__module__}.{cls.__qualname__} ({dname})")
+                    index[kind][name] = PluginInfo(kind, name, dname, dver, cls)
+        return index
+
+    @property
+    def index(self) -> dict[str, dict[str, PluginInfo]]:
+        if self._index is None:
+            self._index = self._build_index()
+        return self._index
+
+    # ---------------------------------------------------------------------- lookup
+
+    def names(self, kind: str) -> list[str]:
+        return sorted(self.index[_kind(kind)])
+
+    def has(self, kind: str, name: str) -> bool:
+        return name in self.index[_kind(kind)]
+
+    def get(self, kind: str, name: str) -> type:
+        """The class of plugin ``name`` of ``kind``; an unknown name lists what exists."""
+        kind = _kind(kind)
+        try:
+            return self.index[kind][name].cls
+        except KeyError:
+            avail = ", ".join(self.names(kind)) or "none"
+            hint = ""
+            broken = [e.entry_point for e in self.errors]
+            if broken:
+                hint = f"; plugins that failed to load: {', '.join(broken)}"
+            raise RpoError(f"unknown {kind} {name!r} (available: {avail}){hint}") from None
+
+    def create(self, kind: str, name: str, **settings: Any) -> Any:
+        cls = self.get(kind, name)
+        try:
+            return cls(**settings)
+        except TypeError as exc:
+            raise RpoError(f"{kind} {name!r}: bad settings: {exc}") from None
+
+    def plugins(self) -> list[PluginInfo]:
+        return [info for kind in KINDS for _, info in sorted(self.index[kind].items())]
+
+
+def _kind(kind: str) -> str:
+    if kind not in KINDS:
+        raise ValueError(f"unknown plugin kind {kind!r}; kinds: {', '.join(KINDS)}")
+    return kind
+
+
+def _guess_distribution(plugin: Any) -> tuple[str, str]:
+    module = getattr(plugin, "__name__", None) or type(plugin).__module__
+    top = module.split(".")[0]
+    for dist_name in metadata.packages_distributions().get(top, []):
+        try:
+            return dist_name, metadata.version(dist_name)
+        except metadata.PackageNotFoundError:
+            pass
+    return "(local)", "-"
+
+
+_default: Registry | None = None
+
+
+def get_registry() -> Registry:
+    """The process-wide registry loaded from entry points (created on first use)."""
+    global _default
+    if _default is None:
+        _default = Registry()
+    return _default

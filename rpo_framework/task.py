@@ -1,0 +1,583 @@
+"""YAML task files: the pydantic schema, loading, ``--set`` overrides and validation.
+
+A task names the backend, the support surfaces, the object and its start pose, the goal,
+the plan skeleton and the plugins to compose. Loading validates the whole file at once and
+raises one :class:`~rpo_framework.errors.RpoError` that lists every problem by its YAML
+path (``object.size: expected 3 positive numbers``). Unknown keys are errors.
+
+Example::
+
+    name: pull_grasp
+    backend: pybullet
+    surfaces:
+      - {name: table, kind: table}
+    object:
+      shape: {type: cuboid, size: [0.06, 0.08, 0.05]}
+      start: {surface: table, xy: [0.35, -0.1], yaw_deg: 30}
+    goal:
+      stable: {surface: table, xy: [0.4, 0.05], yaw_deg: 0, rpy_deg: [90, 0, 0]}
+    skeleton: [pull_right, grasp_reorient]
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+from pathlib import Path
+from typing import Annotated, Any, Iterable, Literal, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import RpoError
+from .geometry import make_transform, rpy_to_matrix, invert
+
+#: World geometry of the YuMi's table (robot description: top at z = 0.1).
+TABLE_TOP_Z = 0.1
+TABLE_CENTER_XY = (0.11091, 0.0)
+TABLE_SIZE = (0.979, 1.0, 0.0191)  # x, y (world frame) and thickness
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False, validate_assignment=False)
+
+
+def _positive_vector(n: int):
+    def check(v: Any) -> list[float]:
+        try:
+            vals = [float(x) for x in v]
+        except (TypeError, ValueError):
+            raise ValueError(f"expected {n} positive numbers")
+        if len(vals) != n or not all(x > 0 for x in vals):
+            raise ValueError(f"expected {n} positive numbers")
+        return vals
+
+    return check
+
+
+def _vector(n: int):
+    def check(v: Any) -> list[float]:
+        try:
+            vals = [float(x) for x in v]
+        except (TypeError, ValueError):
+            raise ValueError(f"expected {n} numbers")
+        if len(vals) != n or not all(np.isfinite(vals)):
+            raise ValueError(f"expected {n} numbers")
+        return vals
+
+    return check
+
+
+Vec3 = Annotated[list[float], Field(json_schema_extra={"len": 3})]
+
+
+# ----------------------------------------------------------------------------- surfaces
+
+
+class Surface(_Model):
+    """A flat support surface, a box whose top face the object can rest on.
+
+    ``kind: table`` is the robot's own table (its geometry comes from the robot
+    description; ``size``/``top`` may be omitted). Any other surface is a box of ``size``
+    (x, y, thickness in metres) whose top-face centre is at ``top`` (world frame), rotated
+    by ``yaw_deg`` about z, standing on ``legs`` down to the table when ``legs`` is true.
+    """
+
+    name: str
+    kind: Literal["table", "box"] = "box"
+    size: list[float] | None = None
+    top: list[float] | None = None
+    yaw_deg: float = 0.0
+    friction: float = Field(0.2, ge=0.0, le=5.0)
+    legs: bool = True
+
+    _size = field_validator("size")(lambda cls, v: None if v is None else _positive_vector(3)(v))
+    _top = field_validator("top")(lambda cls, v: None if v is None else _vector(3)(v))
+
+    @model_validator(mode="after")
+    def _fill(self) -> "Surface":
+        if self.kind == "table":
+            if self.size is None:
+                self.size = list(TABLE_SIZE)
+            if self.top is None:
+                self.top = [TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], TABLE_TOP_Z]
+        else:
+            missing = [k for k in ("size", "top") if getattr(self, k) is None]
+            if missing:
+                raise ValueError(f"a box surface needs {' and '.join(missing)}")
+        return self
+
+    @property
+    def top_z(self) -> float:
+        return float(self.top[2])
+
+    def top_frame(self) -> np.ndarray:
+        """World pose of the top-face centre (z up)."""
+        return make_transform(rpy_to_matrix([0, 0, np.radians(self.yaw_deg)]), self.top)
+
+    def contains_xy(self, xy: Iterable[float], margin: float = 0.0) -> bool:
+        """Whether a planar point lies within the top face, shrunk by ``margin``."""
+        local = invert(self.top_frame()) @ np.array([*list(xy)[:2], self.top_z, 1.0])
+        hx, hy = self.size[0] / 2 - margin, self.size[1] / 2 - margin
+        return bool(abs(local[0]) <= hx and abs(local[1]) <= hy)
+
+
+# ------------------------------------------------------------------------------ objects
+
+
+class Cuboid(_Model):
+    type: Literal["cuboid"]
+    size: list[float]
+    _size = field_validator("size")(lambda cls, v: _positive_vector(3)(v))
+
+
+class Cylinder(_Model):
+    type: Literal["cylinder"]
+    radius: float = Field(gt=0)
+    height: float = Field(gt=0)
+
+
+class Bottle(_Model):
+    """A procedurally made bottle: a cylinder body, a shoulder and a neck (revolved profile)."""
+
+    type: Literal["bottle"]
+    radius: float = Field(0.035, gt=0)
+    height: float = Field(0.16, gt=0)
+    neck_radius: float = Field(0.012, gt=0)
+    neck_height: float = Field(0.04, gt=0)
+
+
+class MeshShape(_Model):
+    """A mesh file (anything trimesh reads), scaled; collision from its convex hull
+    (``collision: convex``) or a convex decomposition (``collision: decomposed``)."""
+
+    type: Literal["mesh"]
+    file: str
+    scale: float | list[float] = 1.0
+    collision: Literal["convex", "decomposed"] = "convex"
+
+    @field_validator("scale")
+    @classmethod
+    def _scale(cls, v: Any) -> Any:
+        if isinstance(v, (int, float)):
+            if v <= 0:
+                raise ValueError("expected a positive number or 3 positive numbers")
+            return float(v)
+        return _positive_vector(3)(v)
+
+
+Shape = Annotated[Union[Cuboid, Cylinder, Bottle, MeshShape], Field(discriminator="type")]
+
+
+class PoseSpec(_Model):
+    """An absolute world pose: ``position`` and either ``rpy_deg`` or ``quat`` (x, y, z, w)."""
+
+    position: list[float]
+    rpy_deg: list[float] | None = None
+    quat: list[float] | None = None
+
+    _position = field_validator("position")(lambda cls, v: _vector(3)(v))
+    _rpy = field_validator("rpy_deg")(lambda cls, v: None if v is None else _vector(3)(v))
+
+    @field_validator("quat")
+    @classmethod
+    def _quat(cls, v: Any) -> Any:
+        if v is None:
+            return v
+        q = _vector(4)(v)
+        if np.linalg.norm(q) < 1e-9:
+            raise ValueError("expected a non-zero quaternion (x, y, z, w)")
+        return q
+
+    @model_validator(mode="after")
+    def _one_orientation(self) -> "PoseSpec":
+        if self.rpy_deg is not None and self.quat is not None:
+            raise ValueError("give rpy_deg or quat, not both")
+        return self
+
+    def matrix(self) -> np.ndarray:
+        from .geometry import from_pose7
+
+        if self.quat is not None:
+            return from_pose7([*self.position, *self.quat])
+        return make_transform(rpy_to_matrix(np.radians(self.rpy_deg or [0, 0, 0])), self.position)
+
+
+class StablePoseSpec(_Model):
+    """A pose resting on a surface: the body is first rotated by ``rpy_deg`` (which face
+    is down), then by ``yaw_deg`` about the world z axis, placed at ``xy`` and lowered until
+    it rests on the surface's top face."""
+
+    surface: str
+    xy: list[float]
+    yaw_deg: float = 0.0
+    rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    _xy = field_validator("xy")(lambda cls, v: _vector(2)(v))
+    _rpy = field_validator("rpy_deg")(lambda cls, v: _vector(3)(v))
+
+
+class ObjectSpec(_Model):
+    shape: Shape
+    start: Union[StablePoseSpec, PoseSpec]
+    mass: float = Field(0.2, gt=0)
+    friction: float = Field(0.5, ge=0.0, le=5.0)
+    color: list[float] = Field(default_factory=lambda: [0.85, 0.2, 0.2, 1.0])
+
+    @field_validator("start", mode="before")
+    @classmethod
+    def _start_kind(cls, v: Any) -> Any:
+        return _pick_pose_kind(v)
+
+    @functools.cached_property
+    def mesh(self):
+        """The object's shape as a ``trimesh.Trimesh`` in its body frame (origin at the
+        centre of its bounding box for primitives, the file's origin for meshes)."""
+        return object_mesh(self.shape)
+
+    model_config = ConfigDict(extra="forbid", ignored_types=(functools.cached_property,))
+
+
+def _pick_pose_kind(v: Any) -> Any:
+    if isinstance(v, dict):
+        if "surface" in v:
+            return StablePoseSpec.model_validate(v)
+        if "position" in v:
+            return PoseSpec.model_validate(v)
+        raise ValueError("expected a stable pose (surface, xy, yaw_deg, rpy_deg) or a pose (position, rpy_deg | quat)")
+    return v
+
+
+def object_mesh(shape: Any):
+    import trimesh
+
+    if isinstance(shape, Cuboid):
+        return trimesh.creation.box(extents=shape.size)
+    if isinstance(shape, Cylinder):
+        return trimesh.creation.cylinder(radius=shape.radius, height=shape.height, sections=32)
+    if isinstance(shape, Bottle):
+        body = shape.height - shape.neck_height
+        shoulder = min(0.25 * body, 2.0 * (shape.radius - shape.neck_radius))
+        r, rn = shape.radius, shape.neck_radius
+        profile = np.array([
+            [0.0, 0.0], [r, 0.0], [r, body - shoulder], [rn, body], [rn, shape.height], [0.0, shape.height],
+        ])
+        mesh = trimesh.creation.revolve(profile, sections=32)
+        mesh.apply_translation([0, 0, -shape.height / 2])
+        return mesh
+    if isinstance(shape, MeshShape):
+        path = Path(shape.file).expanduser()
+        if not path.is_file():
+            raise RpoError(f"object.shape.file: mesh file not found: {shape.file}")
+        try:
+            mesh = trimesh.load(str(path), force="mesh")
+        except Exception as exc:  # trimesh raises many types for bad files
+            raise RpoError(f"object.shape.file: cannot read mesh {shape.file}: {exc}")
+        scale = shape.scale if isinstance(shape.scale, list) else [shape.scale] * 3
+        mesh.apply_scale(scale) if len(set(scale)) == 1 else mesh.apply_transform(np.diag([*scale, 1.0]))
+        return mesh
+    raise TypeError(f"unknown shape {shape!r}")
+
+
+# -------------------------------------------------------------------------------- goals
+
+
+class RelativeGoal(_Model):
+    """A transform applied to the start pose in the world frame: T_des = [R(rpy) | xyz]."""
+
+    xyz: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    _xyz = field_validator("xyz")(lambda cls, v: _vector(3)(v))
+    _rpy = field_validator("rpy_deg")(lambda cls, v: _vector(3)(v))
+
+
+class GoalSpec(_Model):
+    """Exactly one of ``pose`` (absolute), ``stable`` (on a surface) or ``relative``."""
+
+    pose: PoseSpec | None = None
+    stable: StablePoseSpec | None = None
+    relative: RelativeGoal | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> "GoalSpec":
+        given = [k for k in ("pose", "stable", "relative") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of pose, stable or relative")
+        return self
+
+
+# ------------------------------------------------------------------------ plugin choices
+
+
+class SkeletonStep(_Model):
+    """One step of the plan skeleton: a skill name and, optionally, the surface the object
+    rests on after it (default: the one it is on)."""
+
+    skill: str
+    target: str | None = None
+
+
+class SamplerChoice(_Model):
+    default: str = "heuristic"
+    per_skill: dict[str, str] = Field(default_factory=dict)
+    settings: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+    def for_skill(self, skill: str) -> str:
+        return self.per_skill.get(skill, self.default)
+
+
+class PreconditionChoice(_Model):
+    name: str
+    settings: dict[str, Any] = Field(default_factory=dict)
+
+
+class PlannerSettings(_Model):
+    k_max: int = Field(10, ge=1)
+    timeout_s: float = Field(300.0, gt=0)
+    seed: int = 0
+
+
+class ExecutionSettings(_Model):
+    enabled: bool = True
+    success_cm: float = Field(3.0, gt=0)
+    success_deg: float = Field(20.0, gt=0)
+    settle_s: float = Field(0.5, ge=0)
+    speed: float = Field(1.0, gt=0, le=5.0)
+
+
+class NoiseSettings(_Model):
+    """Depth noise: axial sigma = axial_base + axial_quadratic * z^2 (metres), lateral
+    pixel jitter sigma (pixels), depth quantisation step (metres, 0 = none)."""
+
+    enabled: bool = False
+    axial_base: float = Field(0.0012, ge=0)
+    axial_quadratic: float = Field(0.0019, ge=0)
+    lateral_px: float = Field(0.5, ge=0)
+    quantization: float = Field(0.001, ge=0)
+
+
+class PerceptionSettings(_Model):
+    width: int = Field(640, ge=16, le=4096)
+    height: int = Field(480, ge=16, le=4096)
+    fov_deg: float = Field(60.0, gt=1, lt=179)
+    n_points: int = Field(100, ge=8)
+    noise: NoiseSettings = Field(default_factory=NoiseSettings)
+
+
+class Task(_Model):
+    name: str
+    description: str = ""
+    backend: str = "pybullet"
+    backend_settings: dict[str, Any] = Field(default_factory=dict)
+    robot: Literal["yumi_palms"] = "yumi_palms"
+    surfaces: list[Surface] = Field(default_factory=lambda: [Surface(name="table", kind="table")])
+    object: ObjectSpec
+    goal: GoalSpec
+    skeleton: list[SkeletonStep] = Field(min_length=1)
+    samplers: SamplerChoice = Field(default_factory=SamplerChoice)
+    preconditions: dict[str, list[PreconditionChoice]] = Field(default_factory=dict)
+    skill_settings: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    planner: PlannerSettings = Field(default_factory=PlannerSettings)
+    execution: ExecutionSettings = Field(default_factory=ExecutionSettings)
+    perception: PerceptionSettings = Field(default_factory=PerceptionSettings)
+
+    @field_validator("skeleton", mode="before")
+    @classmethod
+    def _steps(cls, v: Any) -> Any:
+        if isinstance(v, list):
+            return [{"skill": s} if isinstance(s, str) else s for s in v]
+        return v
+
+    @field_validator("preconditions", mode="before")
+    @classmethod
+    def _preconds(cls, v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: ([{"name": p} if isinstance(p, str) else p for p in lst] if isinstance(lst, list) else lst)
+                    for k, lst in v.items()}
+        return v
+
+    @model_validator(mode="after")
+    def _references(self) -> "Task":
+        problems = []
+        names = [s.name for s in self.surfaces]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            problems.append(f"surfaces: duplicate names {sorted(dup)}")
+        known = set(names)
+        refs = []
+        if isinstance(self.object.start, StablePoseSpec):
+            refs.append(("object.start.surface", self.object.start.surface))
+        if self.goal.stable is not None:
+            refs.append(("goal.stable.surface", self.goal.stable.surface))
+        refs += [(f"skeleton.{i}.target", s.target) for i, s in enumerate(self.skeleton) if s.target]
+        for where, ref in refs:
+            if ref not in known:
+                problems.append(f"{where}: unknown surface {ref!r} (surfaces: {', '.join(names)})")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+    # -------------------------------------------------------------------- derived poses
+
+    def surface(self, name: str) -> Surface:
+        for s in self.surfaces:
+            if s.name == name:
+                return s
+        raise RpoError(f"unknown surface {name!r}; surfaces: {', '.join(s.name for s in self.surfaces)}")
+
+    def resolve_pose(self, spec: Any) -> np.ndarray:
+        """World pose of the object for a ``PoseSpec`` or a ``StablePoseSpec`` (resting on
+        the surface's top face)."""
+        if isinstance(spec, PoseSpec):
+            return spec.matrix()
+        surf = self.surface(spec.surface)
+        R = rpy_to_matrix([0, 0, np.radians(spec.yaw_deg)]) @ rpy_to_matrix(np.radians(spec.rpy_deg))
+        verts = np.asarray(self.object.mesh.vertices) @ R.T
+        z = surf.top_z - verts[:, 2].min()
+        T = make_transform(R, [spec.xy[0], spec.xy[1], z])
+        if not surf.contains_xy(spec.xy):
+            raise RpoError(f"pose at xy {spec.xy} is off the surface {surf.name!r}")
+        return T
+
+    def start_pose(self) -> np.ndarray:
+        return self.resolve_pose(self.object.start)
+
+    def goal_pose(self, start: np.ndarray | None = None) -> np.ndarray:
+        start = self.start_pose() if start is None else start
+        if self.goal.relative is not None:
+            rel = make_transform(rpy_to_matrix(np.radians(self.goal.relative.rpy_deg)), self.goal.relative.xyz)
+            return rel @ start
+        return self.resolve_pose(self.goal.pose or self.goal.stable)
+
+    def desired_transform(self, start: np.ndarray | None = None) -> np.ndarray:
+        """T_des: the world-frame transform that takes the start pose to the goal pose."""
+        start = self.start_pose() if start is None else start
+        return self.goal_pose(start) @ invert(start)
+
+    def skill_names(self) -> list[str]:
+        return [s.skill for s in self.skeleton]
+
+
+# --------------------------------------------------------------------- loading and errors
+
+
+def _format_loc(loc: tuple) -> str:
+    parts = [str(p) for p in loc if not (isinstance(p, str) and p in _UNION_TAGS)]
+    return ".".join(parts) if parts else "(top level)"
+
+
+_UNION_TAGS = {"cuboid", "cylinder", "bottle", "mesh", "StablePoseSpec", "PoseSpec",
+               "function-after[_fill(), Surface]", "function-before[_start_kind(), union[StablePoseSpec,PoseSpec]]"}
+
+
+def _messages(err: ValidationError) -> list[str]:
+    out = []
+    for e in err.errors():
+        loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and ("[" in p or p in _UNION_TAGS)))
+        msg = e["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (check the spelling)"
+        elif e["type"] == "missing":
+            msg = "required key is missing"
+        elif e["type"] == "union_tag_invalid":
+            msg = f"unknown type {e.get('input', {}).get('type') if isinstance(e.get('input'), dict) else ''!r}; expected one of cuboid, cylinder, bottle, mesh"
+        out.append(f"{_format_loc(loc)}: {msg}")
+    return list(dict.fromkeys(out))
+
+
+def apply_overrides(raw: dict, overrides: Iterable[str]) -> dict:
+    """Apply ``dotted.key=value`` overrides (values parsed as YAML) to a raw task dict."""
+    data = copy.deepcopy(raw)
+    problems = []
+    for item in overrides or ():
+        if "=" not in item:
+            problems.append(f"--set {item!r}: expected dotted.key=value")
+            continue
+        key, _, text = item.partition("=")
+        try:
+            value = yaml.safe_load(text) if text.strip() else ""
+        except yaml.YAMLError as exc:
+            problems.append(f"--set {key}: value is not valid YAML ({exc})")
+            continue
+        parts = key.strip().split(".")
+        node: Any = data
+        try:
+            for p in parts[:-1]:
+                if isinstance(node, list):
+                    node = node[int(p)]
+                else:
+                    node = node.setdefault(p, {})
+                    if not isinstance(node, (dict, list)):
+                        raise KeyError(p)
+            last = parts[-1]
+            if isinstance(node, list):
+                node[int(last)] = value
+            else:
+                node[last] = value
+        except (KeyError, IndexError, ValueError, TypeError):
+            problems.append(f"--set {key}: no such place in the task")
+    if problems:
+        raise RpoError("invalid --set override", problems)
+    return data
+
+
+def parse_task(raw: Any, overrides: Iterable[str] = (), source: str = "task") -> Task:
+    """Validate a raw task mapping (after ``--set`` overrides) into a :class:`Task`."""
+    if not isinstance(raw, dict):
+        raise RpoError(f"{source}: invalid task", ["(top level): expected a mapping of keys to values"])
+    raw = apply_overrides(raw, overrides)
+    try:
+        return Task.model_validate(raw)
+    except ValidationError as err:
+        raise RpoError(f"{source}: invalid task", _messages(err)) from None
+
+
+def load_task(path: str | Path, overrides: Iterable[str] = (), registry: Any = None) -> Task:
+    """Read, validate and (given a registry) check plugin names of a YAML task file.
+
+    Mesh paths are resolved relative to the task file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RpoError(f"task file not found: {path}")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        raise RpoError(f"{path}: invalid task", [f"not valid YAML{where}: {getattr(exc, 'problem', exc)}"]) from None
+    task = parse_task(raw, overrides, source=str(path))
+    shape = task.object.shape
+    if isinstance(shape, MeshShape) and not Path(shape.file).is_absolute():
+        shape.file = str((path.parent / shape.file).resolve())
+    if registry is not None:
+        check_plugins(task, registry, source=str(path))
+    return task
+
+
+def check_plugins(task: Task, registry: Any, source: str = "task") -> None:
+    """Check every plugin a task names against the registry; report all unknown names."""
+    problems = []
+
+    def need(kind: str, name: str, where: str) -> None:
+        if not registry.has(kind, name):
+            avail = ", ".join(registry.names(kind)) or "none"
+            problems.append(f"{where}: unknown {kind} {name!r} (available: {avail})")
+
+    need("backend", task.backend, "backend")
+    for i, step in enumerate(task.skeleton):
+        need("skill", step.skill, f"skeleton.{i}.skill")
+    need("sampler", task.samplers.default, "samplers.default")
+    for skill, name in task.samplers.per_skill.items():
+        need("sampler", name, f"samplers.per_skill.{skill}")
+        need("skill", skill, f"samplers.per_skill.{skill}")
+    for skill, lst in task.preconditions.items():
+        need("skill", skill, f"preconditions.{skill}")
+        for j, p in enumerate(lst):
+            need("precondition", p.name, f"preconditions.{skill}.{j}.name")
+    if problems:
+        raise RpoError(f"{source}: invalid task", list(dict.fromkeys(problems)))
