@@ -92,8 +92,8 @@ class Surface(_Model):
     friction: float = Field(0.2, ge=0.0, le=5.0)
     legs: bool = True
 
-    _size = field_validator("size")(lambda cls, v: None if v is None else _positive_vector(3)(v))
-    _top = field_validator("top")(lambda cls, v: None if v is None else _vector(3)(v))
+    _size = field_validator("size", mode="before")(lambda cls, v: None if v is None else _positive_vector(3)(v))
+    _top = field_validator("top", mode="before")(lambda cls, v: None if v is None else _vector(3)(v))
 
     @model_validator(mode="after")
     def _fill(self) -> "Surface":
@@ -129,7 +129,7 @@ class Surface(_Model):
 class Cuboid(_Model):
     type: Literal["cuboid"]
     size: list[float]
-    _size = field_validator("size")(lambda cls, v: _positive_vector(3)(v))
+    _size = field_validator("size", mode="before")(lambda cls, v: _positive_vector(3)(v))
 
 
 class Cylinder(_Model):
@@ -177,8 +177,8 @@ class PoseSpec(_Model):
     rpy_deg: list[float] | None = None
     quat: list[float] | None = None
 
-    _position = field_validator("position")(lambda cls, v: _vector(3)(v))
-    _rpy = field_validator("rpy_deg")(lambda cls, v: None if v is None else _vector(3)(v))
+    _position = field_validator("position", mode="before")(lambda cls, v: _vector(3)(v))
+    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: None if v is None else _vector(3)(v))
 
     @field_validator("quat")
     @classmethod
@@ -214,8 +214,8 @@ class StablePoseSpec(_Model):
     yaw_deg: float = 0.0
     rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
 
-    _xy = field_validator("xy")(lambda cls, v: _vector(2)(v))
-    _rpy = field_validator("rpy_deg")(lambda cls, v: _vector(3)(v))
+    _xy = field_validator("xy", mode="before")(lambda cls, v: _vector(2)(v))
+    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: _vector(3)(v))
 
 
 class ObjectSpec(_Model):
@@ -289,8 +289,8 @@ class RelativeGoal(_Model):
     xyz: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
     rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
 
-    _xyz = field_validator("xyz")(lambda cls, v: _vector(3)(v))
-    _rpy = field_validator("rpy_deg")(lambda cls, v: _vector(3)(v))
+    _xyz = field_validator("xyz", mode="before")(lambda cls, v: _vector(3)(v))
+    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: _vector(3)(v))
 
 
 class GoalSpec(_Model):
@@ -554,9 +554,32 @@ def load_task(path: str | Path, overrides: Iterable[str] = (), registry: Any = N
     shape = task.object.shape
     if isinstance(shape, MeshShape) and not Path(shape.file).is_absolute():
         shape.file = str((path.parent / shape.file).resolve())
+    problems = check_poses(task)
     if registry is not None:
-        check_plugins(task, registry, source=str(path))
+        try:
+            check_plugins(task, registry, source=str(path))
+        except RpoError as exc:
+            problems = exc.problems + problems
+    if problems:
+        raise RpoError(f"{path}: invalid task", problems)
     return task
+
+
+def check_poses(task: Task) -> list[str]:
+    """Problems with the start and goal poses: mesh files that cannot be read, poses off
+    their surface, a goal over no surface at all."""
+    problems = []
+    try:
+        start = task.start_pose()
+    except RpoError as exc:
+        return [f"object.start: {exc}" if not str(exc).startswith("object.") else str(exc)]
+    try:
+        goal = task.goal_pose(start)
+    except RpoError as exc:
+        return [f"goal: {exc}"]
+    if not any(s.contains_xy(goal[:2, 3]) for s in task.surfaces):
+        problems.append(f"goal: the goal position {np.round(goal[:3, 3], 3).tolist()} is off every surface")
+    return problems
 
 
 def check_plugins(task: Task, registry: Any, source: str = "task") -> None:

@@ -1,0 +1,114 @@
+"""Algorithm 1 with test doubles (tests/plugins/doubles.py)."""
+
+import time
+
+import numpy as np
+import pytest
+
+from doubles import PlanarSkill, RandomPlanarSampler, RightHalf, SlowSampler
+from rpo_framework.geometry import pose_error, se2_transform
+from rpo_framework.interfaces import CloudState, FailureMode
+from rpo_framework.planner import StepSpec, plan
+
+
+def cube_cloud(center=(0.1, -0.1, 0.1)):
+    g = np.linspace(-0.02, 0.02, 5)
+    pts = np.array(np.meshgrid(g, g, g)).reshape(3, -1).T + np.asarray(center)
+    return CloudState(points=pts, points_ds=pts[:20], T_from_root=np.eye(4))
+
+
+def specs(n, **skill_kw):
+    return [StepSpec(skill=PlanarSkill(**skill_kw), sampler=RandomPlanarSampler()) for _ in range(n)]
+
+
+@pytest.mark.parametrize("n_steps", [1, 2, 5])
+def test_found_plan_composes_to_goal(n_steps):
+    T_des = se2_transform(0.15, 0.1, 0.3)
+    result = plan(cube_cloud(), T_des, specs(n_steps), None, k_max=10, timeout_s=10, rng=np.random.default_rng(1))
+    assert result.found
+    assert len(result.steps) == n_steps
+    cm, deg = pose_error(result.total_transform(), T_des)
+    assert cm < 1e-6 and deg < 1e-6
+    # each step's cloud is the previous one moved by its subgoal
+    for a, b in zip(result.steps, result.steps[1:]):
+        np.testing.assert_allclose(a.cloud_after.points, b.cloud_before.points)
+    final = result.steps[-1].cloud_after
+    np.testing.assert_allclose(final.T_from_root, T_des, atol=1e-9)
+
+
+def test_k_max_is_respected_per_step():
+    k_max = 4
+    seen = []
+    T_des = se2_transform(5.0, 0, 0)  # unreachable: the search never ends before the timeout
+    steps = specs(3)
+    prev = [0]
+
+    def progress(info):
+        seen.append(info["samples"] - prev[0])
+        prev[0] = info["samples"]
+
+    result = plan(cube_cloud(), T_des, steps, None, k_max=k_max, timeout_s=0.3, rng=np.random.default_rng(0),
+                  progress=progress)
+    assert not result.found
+    assert seen and max(seen) <= k_max
+    for s in steps:
+        assert all(n <= k_max for n in s.sampler.batches)
+    assert all(n <= k_max * result.stats.passes for n in result.stats.samples_per_step)
+
+
+def test_timeout_is_honoured_within_one_second():
+    T_des = se2_transform(5.0, 0, 0)
+    steps = [StepSpec(skill=PlanarSkill(), sampler=SlowSampler()) for _ in range(2)]
+    t0 = time.perf_counter()
+    result = plan(cube_cloud(), T_des, steps, None, k_max=10, timeout_s=1.0, rng=np.random.default_rng(0))
+    elapsed = time.perf_counter() - t0
+    assert not result.found and result.stats.timed_out and result.reason == "timeout"
+    assert elapsed < 2.0
+
+
+def test_same_seed_same_plan_and_different_seed_differs():
+    T_des = se2_transform(0.1, 0.1, 0.2)
+    a = plan(cube_cloud(), T_des, specs(3), None, rng=np.random.default_rng(7))
+    b = plan(cube_cloud(), T_des, specs(3), None, rng=np.random.default_rng(7))
+    c = plan(cube_cloud(), T_des, specs(3), None, rng=np.random.default_rng(8))
+    assert a.found and b.found and c.found
+    for x, y in zip(a.steps, b.steps):
+        np.testing.assert_array_equal(x.params.T_o, y.params.T_o)
+    assert any(not np.allclose(x.params.T_o, y.params.T_o) for x, y in zip(a.steps, c.steps))
+    assert a.stats.samples_per_step == b.stats.samples_per_step
+
+
+def test_failure_modes_are_counted():
+    pattern = [FailureMode.COLLIDING_START, FailureMode.COLLIDING_GOAL, FailureMode.INFEASIBLE_PATH]
+    steps = [StepSpec(skill=PlanarSkill(fail_pattern=pattern), sampler=RandomPlanarSampler())]
+    result = plan(cube_cloud(), np.eye(4), steps, None, k_max=6, timeout_s=0.2, rng=np.random.default_rng(0))
+    assert not result.found
+    f = result.stats.failures
+    total = sum(f[m] for m in pattern)
+    assert total == steps[0].skill.calls == result.stats.checks_stage1
+    assert abs(f[FailureMode.COLLIDING_START] - f[FailureMode.INFEASIBLE_PATH]) <= 1
+    assert result.stats.checks_stage2 == f[FailureMode.INFEASIBLE_PATH]
+
+
+def test_preconditions_reject_nodes_and_are_counted():
+    # the cloud starts at y = -0.1; the second step requires y <= -0.5, which no child can reach
+    steps = specs(2)
+    steps[1].preconditions = [RightHalf(y_max=-0.5)]
+    result = plan(cube_cloud(), se2_transform(0.0, 0.05, 0), steps, None, k_max=5, timeout_s=0.3,
+                  rng=np.random.default_rng(0))
+    assert not result.found
+    assert result.stats.failures[FailureMode.PRECONDITION] == result.stats.samples_per_step[1] > 0
+
+
+def test_final_step_uses_analytic_subgoal_and_restarts():
+    # reach 0.3 around origin; start centroid at (0.1,-0.1); goal move +0.15 in x
+    T_des = se2_transform(0.15, 0.0, 0.0)
+    result = plan(cube_cloud(), T_des, specs(2, reach=0.3), None, k_max=3, timeout_s=5, rng=np.random.default_rng(3))
+    assert result.found
+    T1, T2 = result.steps[0].params.T_o, result.steps[1].params.T_o
+    np.testing.assert_allclose(T2 @ T1, T_des, atol=1e-9)
+
+
+def test_empty_skeleton_is_an_error():
+    with pytest.raises(ValueError):
+        plan(cube_cloud(), np.eye(4), [], None)
