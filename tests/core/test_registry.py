@@ -1,0 +1,97 @@
+"""The plugin registry: entry points, lookup, errors, and `rpo plugins`."""
+
+import json
+from importlib import metadata
+
+import pytest
+
+import doubles
+from rpo_framework import hookimpl, hookspecs
+from rpo_framework import registry as registry_mod
+from rpo_framework.cli import main
+from rpo_framework.errors import RpoError
+from rpo_framework.registry import KINDS, Registry
+
+
+def fake_entry_points(*eps):
+    def entry_points(group=None):
+        return [e for e in eps if group in (None, e.group)]
+
+    return entry_points
+
+
+def test_every_hook_is_documented_and_named_with_prefix():
+    specs = [n for n in dir(hookspecs) if n.startswith("rpo_")]
+    assert set(specs) == {"rpo_register_backends", "rpo_register_skills", "rpo_register_samplers",
+                          "rpo_register_preconditions"}
+    for n in specs:
+        doc = getattr(hookspecs, n).__doc__
+        assert doc and "Return" in doc
+
+
+def test_lookup_by_kind_and_name():
+    reg = Registry(load_entry_points=False, plugins=[doubles])
+    assert reg.get("skill", "planar") is doubles.PlanarSkill
+    assert reg.names("sampler") == ["random_planar", "slow"]
+    assert reg.has("precondition", "right_half")
+    with pytest.raises(RpoError, match=r"unknown sampler 'nope' \(available: random_planar, slow\)"):
+        reg.get("sampler", "nope")
+    with pytest.raises(ValueError):
+        reg.names("widget")
+
+
+def test_broken_plugin_is_reported_and_others_load(monkeypatch):
+    eps = [metadata.EntryPoint("good", "doubles", "rpo"), metadata.EntryPoint("broken", "no_such_module_xyz", "rpo")]
+    monkeypatch.setattr(registry_mod.metadata, "entry_points", fake_entry_points(*eps))
+    reg = Registry(load_entry_points=True)
+    assert reg.has("skill", "planar")
+    assert len(reg.errors) == 1 and "broken" in reg.errors[0].error and "no_such_module_xyz" in reg.errors[0].error
+    with pytest.raises(RpoError, match="plugins that failed to load: broken"):
+        reg.get("skill", "missing")
+
+
+def test_duplicate_names_are_refused():
+    class Other:
+        @hookimpl
+        def rpo_register_skills(self):
+            return [type("Dup", (), {"name": "planar"})]
+
+    reg = Registry(load_entry_points=False, plugins=[doubles, Other()])
+    with pytest.raises(RpoError, match="both named 'planar'"):
+        reg.names("skill")
+
+
+def test_misspelt_hook_is_an_error():
+    class Typo:
+        @hookimpl
+        def rpo_register_skils(self):
+            return []
+
+    with pytest.raises(Exception, match="rpo_register_skils"):
+        Registry(load_entry_points=False, plugins=[Typo()])
+
+
+def test_builtin_plugins_use_the_public_entry_point_group():
+    eps = {e.name: e.value for e in metadata.entry_points(group="rpo")}
+    assert any(v.startswith("rpo_plugins.") for v in eps.values())
+    dist_eps = [e for e in metadata.distribution("rpo").entry_points if e.group == "rpo"]
+    assert dist_eps, "rpo's own plugins must be declared as entry points"
+
+
+def test_plugins_json_lists_kind_name_distribution_version(monkeypatch, capsys):
+    monkeypatch.setattr(registry_mod, "_default", Registry(load_entry_points=False, plugins=[doubles]))
+    assert main(["plugins", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert {"kind": "skill", "name": "planar"}.items() <= data[[d["name"] for d in data].index("planar")].items()
+    assert all(set(d) == {"kind", "name", "distribution", "version"} for d in data)
+    assert {d["kind"] for d in data} <= set(KINDS)
+    assert main(["plugins"]) == 0
+    assert "random_planar" in capsys.readouterr().out
+
+
+def test_version_and_help(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("rpo ")
+    for cmd in ("plugins", "validate", "plan", "run"):
+        assert main([cmd, "--help"]) == 0
+        assert "Usage" in capsys.readouterr().out
