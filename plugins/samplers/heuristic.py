@@ -1,0 +1,290 @@
+"""The ``heuristic`` sampler: the paper's hand-designed baseline (appendix, "Baseline
+Uniform Sampler Heuristics"), working on any segmented cloud.
+
+* pull / push: normals are estimated on the cloud. A pull contact is a point whose normal
+  is within ``top_normal_deg`` of +z, the palm facing down with a random in-plane angle; a
+  push contact is a point on a side face (normal near horizontal), the palm facing it with
+  its front pointing down. The subgoal is a random SE(2) move about the cloud's centroid
+  that keeps the object on its surface (a push moves the object away from the palm).
+* grasp-reorient / pick-place: normals and planes are estimated *once per observed object*
+  and moved with the cloud (``CloudState.T_from_root``) during planning. A plane is sampled
+  and ``T_o`` solved by registering it onto the target surface's cloud with ICP, starting
+  from the rotation that turns the plane's normal down and a sampled planar position (a
+  single plane cannot fix in-plane sliding, so the planar translation of the result is the
+  sampled one). The plane used and its opposite are dropped, and points below a height
+  threshold; antipodal point pairs are sampled on what remains, palms aligned to the
+  normals, with an in-plane angle that keeps the palm's front pointing down (wrist off the
+  table).
+* Clouds that planes do not explain (cylinders, bottles) are replaced by their oriented
+  bounding box, as in the paper.
+
+Contact poses are tip-frame poses: ``T_pc[:3, 1]`` is the outward normal of the touched
+face (the gel pad's normal ``-y`` points into the object) and ``T_pc[:3, 2]`` the palm's
+front direction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rpo_framework import hookimpl
+from rpo_framework.errors import RpoError
+from rpo_framework.geometry import (box_surface_points, estimate_normals, icp, invert, make_transform,
+                                    oriented_bounding_box, rotation_about, segment_planes, transform_points,
+                                    transform_vectors)
+from rpo_framework.geometry.pointcloud import Plane, opposite_plane
+from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
+
+_SETTINGS = {
+    "max_translation": 0.15,  # m, planar subgoals
+    "max_rotation_deg": 60.0,  # planar subgoals
+    "edge_margin": 0.08,  # m, keep the moved centroid this far inside the surface
+    "top_normal_deg": 20.0,
+    "side_normal_deg": 20.0,
+    "min_contact_height": 0.015,  # m above the surface for grasp contacts
+    "antipodal_deg": 15.0,
+    "antipodal_line_dist": 0.01,
+    "palm_front_max_deg": 60.0,  # palm front within this angle of straight down
+    "place_radius": 0.08,  # m, grasp-reorient: where to put the object relative to now
+    "plane_fit_min": 0.85,  # fraction of points planes must explain, else use the OBB
+}
+
+
+def _frame(y_axis: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
+    """Rotation whose y axis is ``y_axis`` and whose z axis is ``z_hint`` made orthogonal."""
+    y = y_axis / np.linalg.norm(y_axis)
+    z = z_hint - y * (z_hint @ y)
+    z /= np.linalg.norm(z)
+    x = np.cross(y, z)
+    return np.column_stack([x, y, z])
+
+
+def _in_plane_direction(normal: np.ndarray, rng: np.random.Generator, max_deg: float) -> np.ndarray:
+    """A unit vector orthogonal to ``normal`` within ``max_deg`` of the most downward one."""
+    down = np.array([0.0, 0.0, -1.0])
+    d = down - normal * (down @ normal)
+    if np.linalg.norm(d) < 1e-6:  # normal is vertical: any horizontal direction
+        d = np.array([1.0, 0.0, 0.0])
+    d /= np.linalg.norm(d)
+    ang = np.radians(rng.uniform(-max_deg, max_deg))
+    return rotation_about(normal, ang) @ d
+
+
+@dataclass
+class _ObjectModel:
+    """Per-observed-object geometry, in the root cloud's frame."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    planes: list[Plane]
+    on_face: np.ndarray  # points that belong to a segmented plane
+
+
+class HeuristicSampler(Sampler):
+    """Hand-designed baseline sampler for pull, push, grasp-reorient and pick-place."""
+
+    name = "heuristic"
+
+    def __init__(self, **settings):
+        unknown = set(settings) - set(_SETTINGS)
+        if unknown:
+            raise RpoError(f"heuristic sampler: unknown settings {sorted(unknown)}; known: {sorted(_SETTINGS)}")
+        super().__init__(**{**_SETTINGS, **settings})
+        self._models: dict[tuple[int, int], _ObjectModel] = {}
+
+    # ---------------------------------------------------------------------- per-object model
+
+    def _model(self, cloud: CloudState) -> _ObjectModel:
+        root_pts = transform_points(invert(cloud.T_from_root), cloud.points)
+        key = (cloud.root_id, len(cloud.points))
+        m = self._models.get(key)
+        if m is None:
+            normals = estimate_normals(root_pts)
+            planes = segment_planes(root_pts, normals)
+            explained = sum(len(p.indices) for p in planes) / max(len(root_pts), 1)
+            if explained < self.settings["plane_fit_min"] or len(planes) < 4:
+                # curved object: use its oriented bounding box, as in the paper
+                T_box, ext = oriented_bounding_box(root_pts)
+                root_pts = box_surface_points(T_box, ext, spacing=0.004)
+                normals = estimate_normals(root_pts)
+                planes = segment_planes(root_pts, normals)
+            # face normals are more accurate than per-point estimates near edges
+            on_face = np.zeros(len(root_pts), bool)
+            for pl in planes:
+                normals[pl.indices] = pl.normal
+                on_face[pl.indices] = True
+            m = _ObjectModel(root_pts, normals, planes, on_face)
+            self._models[key] = m
+        return m
+
+    # ---------------------------------------------------------------------------- sampling
+
+    def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
+        out: list[SkillParams] = []
+        if getattr(skill, "subgoal_space", "SE3") == "SE2":
+            for _ in range(n):
+                p = self._planar(cloud, skill, context)
+                if p is not None:
+                    out.append(p)
+            return out
+        model = self._model(cloud)
+        for _ in range(n):
+            p = self._reorient(cloud, model, skill, context)
+            if p is not None:
+                out.append(p)
+        return out
+
+    def _surface(self, context: SampleContext, name: str | None):
+        name = name or "table"
+        if name not in context.surfaces:
+            raise RpoError(f"heuristic sampler: unknown surface {name!r}")
+        return context.surfaces[name]
+
+    def _planar(self, cloud: CloudState, skill: Skill, ctx: SampleContext) -> SkillParams | None:
+        s, rng = self.settings, ctx.rng
+        pts = cloud.points
+        model = self._model(cloud)
+        normals = transform_vectors(cloud.T_from_root, model.normals)
+        pts_m = transform_points(cloud.T_from_root, model.points)
+        arm = skill.arms[0]
+        pull = skill.name.startswith("pull")
+        if pull:
+            ok = normals[:, 2] > np.cos(np.radians(s["top_normal_deg"]))
+        else:
+            ok = np.abs(normals[:, 2]) < np.sin(np.radians(s["side_normal_deg"]))
+            # a palm pushes from its own side of the robot's workspace
+            side = 1.0 if arm == "left" else -1.0
+            ok &= (normals[:, 1] * side > -0.2)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            return None
+        i = rng.choice(idx)
+        p, nrm = pts_m[i], normals[i]
+        if pull:
+            R = _frame(np.array([0.0, 0.0, 1.0]), rotation_about([0, 0, 1], rng.uniform(-np.pi, np.pi)) @ [1.0, 0, 0])
+        else:
+            R = _frame(nrm, _in_plane_direction(nrm, rng, 10.0))
+        T_pc = make_transform(R, p)
+        # planar subgoal about the centroid
+        c = pts.mean(0)
+        surf = self._surface(ctx, ctx.target_surface or cloud.surface)
+        for _ in range(20):
+            th = np.radians(rng.uniform(-s["max_rotation_deg"], s["max_rotation_deg"]))
+            if pull:
+                d = rng.uniform(-s["max_translation"], s["max_translation"], 2)
+            else:
+                push_dir = -nrm[:2] / max(np.linalg.norm(nrm[:2]), 1e-9)
+                d = push_dir * rng.uniform(0.02, s["max_translation"]) + np.array([-push_dir[1], push_dir[0]]) * rng.uniform(-0.03, 0.03)
+                th *= 0.3
+            if surf.contains_xy(c[:2] + d, margin=s["edge_margin"]):
+                break
+        else:
+            return None
+        T_o = make_transform(p=[c[0] + d[0], c[1] + d[1], 0.0]) @ make_transform(rotation_about([0, 0, 1], th)) @ make_transform(p=[-c[0], -c[1], 0.0])
+        return SkillParams(T_o=T_o, T_pc={arm: T_pc}, target_surface=surf.name)
+
+    def _reorient(self, cloud: CloudState, model: _ObjectModel, skill: Skill, ctx: SampleContext) -> SkillParams | None:
+        s, rng = self.settings, ctx.rng
+        T_root = cloud.T_from_root
+        pts = transform_points(T_root, model.points)
+        normals = transform_vectors(T_root, model.normals)
+        planes = [pl.transformed(T_root) for pl in model.planes]
+        surf_name = ctx.target_surface or cloud.surface or "table"
+        surf = self._surface(ctx, surf_name)
+        target_pts = ctx.surface_points.get(surf_name)
+        if ctx.fixed_subgoal is not None:
+            T_o = ctx.fixed_subgoal
+            down = transform_vectors(T_o, np.array([pl.normal for pl in planes]))
+            k = int(np.argmin(down[:, 2]))
+        else:
+            if skill.name == "pick_place" and cloud.surface != surf_name:
+                # keep the face that is down now, move it onto another surface
+                k = int(np.argmin([pl.normal[2] for pl in planes]))
+            else:
+                current = int(np.argmin([pl.normal[2] for pl in planes]))
+                choices = [i for i in range(len(planes)) if i != current]
+                if not choices:
+                    return None
+                k = int(rng.choice(choices))
+            T_o = self._register_plane(pts, planes[k], surf, target_pts, cloud, ctx)
+            if T_o is None:
+                return None
+        # contacts: drop the registration plane, its opposite and low points
+        keep = model.on_face.copy()
+        keep[planes[k].indices] = False
+        j = opposite_plane(planes, k)
+        if j is not None:
+            keep[planes[j].indices] = False
+        base_z = pts[:, 2].min()
+        keep &= pts[:, 2] > base_z + s["min_contact_height"]
+        idx = np.flatnonzero(keep)
+        if idx.size < 2:
+            return None
+        for _ in range(30):
+            i = rng.choice(idx)
+            p1, n1 = pts[i], normals[i]
+            cand = idx[(normals[idx] @ n1) < -np.cos(np.radians(s["antipodal_deg"]))]
+            if cand.size == 0:
+                continue
+            v = pts[cand] - p1
+            off_line = np.linalg.norm(v - np.outer(v @ -n1, -n1), axis=1)
+            cand = cand[off_line < s["antipodal_line_dist"]]
+            if cand.size == 0:
+                continue
+            i2 = rng.choice(cand)
+            p2, n2 = pts[i2], normals[i2]
+            break
+        else:
+            return None
+        axis = n1 - n2
+        axis /= np.linalg.norm(axis)
+        front = _in_plane_direction(axis, rng, s["palm_front_max_deg"])
+        left_first = axis[1] >= 0  # the left arm is on the +y side of the robot
+        pl, nl, pr, nr = (p1, axis, p2, -axis) if left_first else (p2, -axis, p1, axis)
+        T_pc = {"left": make_transform(_frame(nl, front), pl), "right": make_transform(_frame(nr, front), pr)}
+        return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name, info={"plane": k})
+
+    def _register_plane(self, pts, plane: Plane, surf, target_pts, cloud: CloudState, ctx: SampleContext):
+        """T_o that puts ``plane`` face down on ``surf``: analytic start, refined by ICP of the
+        plane's points onto the surface cloud; the planar position is the sampled one."""
+        s, rng = self.settings, ctx.rng
+        c = pts.mean(0)
+        # rotation turning the plane normal to -z, then a random yaw
+        n = plane.normal
+        axis = np.cross(n, [0.0, 0.0, -1.0])
+        ang = np.arccos(np.clip(n @ [0.0, 0.0, -1.0], -1, 1))
+        R = rotation_about(axis / np.linalg.norm(axis), ang) if np.linalg.norm(axis) > 1e-8 else (
+            np.eye(3) if n[2] < 0 else rotation_about([1.0, 0, 0], np.pi))
+        R = rotation_about([0, 0, 1], rng.uniform(-np.pi, np.pi)) @ R
+        if ctx.target_surface and ctx.target_surface != cloud.surface:
+            top = surf.top_frame()
+            hx, hy = surf.size[0] / 2 - 0.05, surf.size[1] / 2 - 0.05
+            xy = (top @ np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy), 0.0, 1.0]))[:2]
+        else:
+            r = s["place_radius"] * np.sqrt(rng.uniform())
+            a = rng.uniform(-np.pi, np.pi)
+            xy = c[:2] + r * np.array([np.cos(a), np.sin(a)])
+        if not surf.contains_xy(xy, margin=0.03):
+            return None
+        moved = (R @ (pts - c).T).T
+        z = surf.top_z - moved[:, 2].min()
+        T0 = make_transform(p=[xy[0], xy[1], z]) @ make_transform(R) @ make_transform(p=-c)
+        if target_pts is None or len(target_pts) < 10:
+            return T0
+        src = pts[plane.indices]
+        local = target_pts[np.linalg.norm(target_pts[:, :2] - xy, axis=1) < 0.15]
+        if len(local) < 10:
+            return T0
+        reg = icp(src, local, init=T0, max_correspondence_distance=0.01)
+        T = reg.transform
+        # keep the sampled planar position (ICP cannot fix in-plane sliding on a plane)
+        new_c = T[:3, :3] @ c + T[:3, 3]
+        T[:2, 3] += xy - new_c[:2]
+        return T
+
+
+@hookimpl
+def rpo_register_samplers():
+    return [HeuristicSampler]

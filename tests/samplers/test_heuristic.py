@@ -1,0 +1,103 @@
+"""The heuristic sampler on synthetic clouds (no simulator needed)."""
+
+import numpy as np
+import pytest
+
+from rpo_framework.geometry import box_surface_points, make_transform, rotation_about, transform_points
+from rpo_framework.interfaces import CloudState, SampleContext
+from rpo_framework.task import Surface
+from rpo_plugins.samplers.heuristic import HeuristicSampler
+
+
+class FakeSkill:
+    def __init__(self, name, arms, space):
+        self.name, self.arms, self.subgoal_space = name, arms, space
+
+
+def table_cloud():
+    g = np.linspace(-0.3, 0.3, 61)
+    xy = np.array(np.meshgrid(g + 0.4, g)).reshape(2, -1).T
+    return np.column_stack([xy, np.full(len(xy), 0.1)])
+
+
+def box_cloud(size=(0.06, 0.08, 0.05), center=(0.4, -0.05), yaw=0.4):
+    T = make_transform(rotation_about([0, 0, 1], yaw), [center[0], center[1], 0.1 + size[2] / 2])
+    return box_surface_points(T, np.asarray(size), spacing=0.004)
+
+
+def ctx(seed=0, **kw):
+    table = Surface(name="table", kind="table")
+    return SampleContext(step=0, last=False, rng=np.random.default_rng(seed), surfaces={"table": table},
+                         surface_points={"table": table_cloud()}, **kw)
+
+
+def state(pts):
+    return CloudState(points=pts, points_ds=pts[:100], T_from_root=np.eye(4), root_id=1, surface="table")
+
+
+def test_pull_contacts_on_top_facing_down_and_subgoal_planar():
+    pts = box_cloud()
+    out = HeuristicSampler().sample(state(pts), FakeSkill("pull_right", ("right",), "SE2"), ctx(), 10)
+    assert len(out) == 10
+    top = pts[:, 2].max()
+    for p in out:
+        T = p.T_pc["right"]
+        assert T[2, 3] == pytest.approx(top, abs=0.003)
+        np.testing.assert_allclose(T[:3, 1], [0, 0, 1], atol=1e-9)  # pad normal (-y) points down
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
+        assert p.T_o[2, 3] == pytest.approx(0) and p.T_o[2, 2] == pytest.approx(1)
+        c = transform_points(p.T_o, pts).mean(0)
+        assert Surface(name="table", kind="table").contains_xy(c[:2], margin=0.05)
+
+
+def test_push_moves_away_from_palm():
+    pts = box_cloud()
+    for p in HeuristicSampler().sample(state(pts), FakeSkill("push_right", ("right",), "SE2"), ctx(1), 10):
+        n = p.T_pc["right"][:3, 1]
+        assert abs(n[2]) < 0.35
+        move = transform_points(p.T_o, pts).mean(0) - pts.mean(0)
+        assert move[:2] @ -n[:2] > 0
+
+
+def test_grasp_reorient_antipodal_and_registered_on_table():
+    pts = box_cloud()
+    sampler = HeuristicSampler()
+    out = sampler.sample(state(pts), FakeSkill("grasp_reorient", ("left", "right"), "SE3"), ctx(2), 8)
+    assert len(out) >= 6
+    for p in out:
+        L, R = p.T_pc["left"], p.T_pc["right"]
+        assert L[:3, 1] @ R[:3, 1] < -0.95  # palms face each other
+        assert L[1, 1] >= -1e-9  # the left palm touches the +y side
+        assert L[:3, 2][2] < 0 and R[:3, 2][2] < 0  # palm fronts point down
+        moved = transform_points(p.T_o, pts)
+        assert moved[:, 2].min() == pytest.approx(0.1, abs=0.004)  # rests on the table
+        np.testing.assert_allclose(np.linalg.det(p.T_o[:3, :3]), 1.0, atol=1e-6)
+
+
+def test_final_step_contacts_avoid_the_face_that_ends_down():
+    pts = box_cloud(yaw=0.0)
+    flip = make_transform(rotation_about([1, 0, 0], np.pi / 2))
+    c = pts.mean(0)
+    T_fixed = make_transform(p=c + [0, 0, 0.005]) @ flip @ make_transform(p=-c)
+    out = HeuristicSampler().sample(state(pts), FakeSkill("grasp_reorient", ("left", "right"), "SE3"),
+                                    ctx(3, fixed_subgoal=T_fixed), 6)
+    assert out
+    for p in out:
+        # the +/-y faces become bottom/top, so contacts are on the +/-x faces
+        assert abs(p.T_pc["left"][0, 1]) > 0.95
+
+
+def test_cylinder_uses_bounding_box():
+    import trimesh
+
+    m = trimesh.creation.cylinder(radius=0.03, height=0.1)
+    pts = np.asarray(m.sample(3000, seed=0)) + [0.4, 0.0, 0.15]
+    out = HeuristicSampler().sample(state(pts), FakeSkill("grasp_reorient", ("left", "right"), "SE3"), ctx(4), 5)
+    assert out
+
+
+def test_unknown_setting_is_an_error():
+    from rpo_framework.errors import RpoError
+
+    with pytest.raises(RpoError, match="unknown settings"):
+        HeuristicSampler(max_translaton=1)
