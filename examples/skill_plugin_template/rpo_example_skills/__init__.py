@@ -1,0 +1,1 @@
+"""An example rpo plugin package (see docs/writing-plugins.md in the rpo repository)."""

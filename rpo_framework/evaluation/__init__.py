@@ -1,0 +1,1 @@
+"""Benchmarks: random problems, trials and tables shaped like the paper's."""
