@@ -121,6 +121,59 @@ def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional
     _plan_or_run(task, set_, seed, out_dir, as_json, execute=True)
 
 
+@app.command()
+def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate data for (e.g. pull_right)."),
+            samples: int = typer.Option(1000, help="Kept samples to generate."),
+            out_dir: Optional[Path] = typer.Option(None, "--out", help="Dataset folder."),
+            workers: int = typer.Option(0, help="Local worker processes (default: all cores)."),
+            executor: str = typer.Option("local", help="local | ray"),
+            address: Optional[str] = typer.Option(None, help="Ray cluster address (default: a local Ray instance)."),
+            seed: int = typer.Option(0, help="Base seed; shard i draws its attempts from (seed, i)."),
+            shard_size: int = typer.Option(50, help="Kept samples per shard file."),
+            resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in --out."),
+            backend: str = typer.Option("pybullet", help="Backend plugin to simulate with."),
+            inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit.")) -> None:
+    """Generate self-supervised training data from real skill executions (oracle sampler)."""
+    import os
+
+    if inspect is not None:
+        from .datagen.inspect import summarize
+
+        info = summarize(inspect)
+        table = Table(title=f"dataset {inspect}")
+        table.add_column("what")
+        table.add_column("value")
+        for k, v in info.items():
+            table.add_row(k, json.dumps(v) if isinstance(v, (dict, list)) else (f"{v:.3f}" if isinstance(v, float) else str(v)))
+        out.print(table)
+        return
+    if skill is None or out_dir is None:
+        raise RpoError("rpo datagen needs --skill and --out (or --inspect DIR)")
+    if executor not in ("local", "ray"):
+        raise RpoError(f"--executor must be local or ray, not {executor!r}")
+    if samples < 1 or shard_size < 1:
+        raise RpoError("--samples and --shard-size must be positive")
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from .datagen.generate import generate
+
+    workers = workers or os.cpu_count() or 1
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                  TimeElapsedColumn(), console=out) as prog:
+        bar = prog.add_task(f"{skill}: kept", total=samples, info="")
+
+        def on_progress(c: dict) -> None:
+            rate = c["kept"] / max(c["attempts"], 1)
+            eta = f"ETA {c['eta_s'] / 60:.0f} min" if c.get("eta_s") else "ETA -"
+            prog.update(bar, completed=min(c["kept"], samples),
+                        info=f"attempts {c['attempts']}, success {100 * rate:.0f}%, {c['per_min']:.1f}/min, {eta}")
+
+        man = generate(skill, samples, out_dir, workers=workers, executor=executor, address=address, seed=seed,
+                       shard_size=shard_size, resume=resume, backend=backend, on_progress=on_progress)
+    out.print(f"{man['samples']} samples of {skill} from {man['objects']} objects in {len(man['shards'])} shards "
+              f"({man['attempts']} attempts) in {out_dir}/")
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         app(args=argv, standalone_mode=False)

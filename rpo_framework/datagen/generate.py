@@ -1,0 +1,298 @@
+"""``rpo datagen``: self-supervised skill data from real executions in physics.
+
+For each attempt a random cuboid (sides in :data:`SIZE_RANGE`, one object id per
+:data:`ATTEMPTS_PER_OBJECT` attempts) rests in a random stable pose on the table; the
+privileged ``oracle`` sampler proposes a subgoal and contacts on the true geometry;
+FeasibleMotion filters them; a feasible proposal is executed in physics, and the sample is
+kept only if the object really reached the subgoal (3 cm / 20 deg) with contact kept. The
+label ``X_mask`` marks the downsampled points that end within
+:data:`~rpo_framework.datagen.format.MASK_THRESHOLD` of the support surface after the
+*achieved* transform.
+
+Work is split into shards of ``shard_size`` kept samples. Shard ``i`` draws its attempt
+seeds from ``(seed, i)`` alone, so shards can be made in any order, by any worker, and an
+interrupted run resumed (``resume=True``) gives the same samples as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .. import __version__
+from ..errors import RpoError
+from ..geometry import invert, pose_error, transform_points
+from ..interfaces import CloudState, SampleContext
+from .format import MASK_THRESHOLD, Sample, read_manifest, sha256_of, write_manifest, write_shard
+
+#: Side lengths (m) of the random training cuboids.
+SIZE_RANGE = (0.05, 0.10)
+ATTEMPTS_PER_OBJECT = 8
+#: Body rpy (deg) putting each of a cuboid's six faces down.
+FACE_DOWN_RPY = [(0, 0, 0), (180, 0, 0), (90, 0, 0), (-90, 0, 0), (0, 90, 0), (0, -90, 0)]
+#: Where start poses are drawn (x range, y range) per skill.
+START_REGIONS = {
+    "pull_right": ((0.28, 0.50), (-0.30, 0.05)),
+    "pull_left": ((0.28, 0.50), (-0.05, 0.30)),
+    "push_right": ((0.28, 0.48), (-0.25, 0.05)),
+    "push_left": ((0.28, 0.48), (-0.05, 0.25)),
+    "grasp_reorient": ((0.32, 0.42), (-0.08, 0.08)),
+    "pick_place": ((0.30, 0.45), (-0.12, 0.12)),
+}
+SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
+
+
+@dataclass
+class ShardStats:
+    attempts: int = 0
+    proposals: int = 0
+    feasible: int = 0
+    executed: int = 0
+    succeeded: int = 0
+    kept: int = 0
+    failures: dict[str, int] = field(default_factory=dict)
+
+    def add(self, other: "ShardStats") -> None:
+        for k in ("attempts", "proposals", "feasible", "executed", "succeeded", "kept"):
+            setattr(self, k, getattr(self, k) + getattr(other, k))
+        for k, v in other.failures.items():
+            self.failures[k] = self.failures.get(k, 0) + v
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**{k: getattr(self, k) for k in ("attempts", "proposals", "feasible", "executed", "succeeded", "kept")},
+                "failures": dict(self.failures)}
+
+
+def object_for(object_id: int) -> list[float]:
+    """The size of cuboid ``object_id`` (deterministic)."""
+    rng = np.random.default_rng([7, object_id])
+    return [round(float(s), 4) for s in rng.uniform(*SIZE_RANGE, 3)]
+
+
+def _task_dict(skill: str, object_id: int, rng: np.random.Generator) -> dict[str, Any]:
+    (x0, x1), (y0, y1) = START_REGIONS.get(skill, START_REGIONS["pull_right"])
+    start = {"surface": "table", "xy": [float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))],
+             "yaw_deg": float(rng.uniform(-180, 180)), "rpy_deg": list(FACE_DOWN_RPY[int(rng.integers(6))])}
+    return {"name": f"datagen-{skill}-{object_id}", "backend": "pybullet",
+            "surfaces": [{"name": "table", "kind": "table"}],
+            "object": {"shape": {"type": "cuboid", "size": object_for(object_id)}, "start": start},
+            "goal": {"relative": {}}, "skeleton": [skill], "samplers": {"default": "oracle"}}
+
+
+def contact_mask(points: np.ndarray, T_o: np.ndarray, surface_top_z: float, threshold: float = MASK_THRESHOLD) -> np.ndarray:
+    """Points that end within ``threshold`` of the surface plane after ``T_o``."""
+    moved = transform_points(T_o, points)
+    return np.abs(moved[:, 2] - surface_top_z) < threshold
+
+
+def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, backend_name: str = "pybullet",
+            max_proposals: int = 10) -> tuple[Sample | None, ShardStats]:
+    """One attempt: random start pose, oracle proposals, FeasibleMotion, execution, label."""
+    from ..registry import get_registry
+    from ..task import parse_task
+
+    reg = registry or get_registry()
+    rng = np.random.default_rng(seed)
+    stats = ShardStats(attempts=1)
+    task = parse_task({**_task_dict(skill_name, object_id, rng), "backend": backend_name})
+    backend = reg.create("backend", task.backend, **task.backend_settings)
+    try:
+        backend.build_scene(task)
+        backend.reset(seed)
+        skill = reg.create("skill", skill_name)
+        oracle = reg.create("sampler", "oracle")
+        obs = backend.observe()
+        cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
+                           root_id=object_id, surface="table")
+        ctx = SampleContext(step=0, last=False, rng=rng, surfaces={s.name: s for s in task.surfaces},
+                            surface_points=obs.surface_points, target_surface="table", backend=backend)
+        proposals = oracle.sample(cloud, skill, ctx, max_proposals)
+        for params in proposals:
+            stats.proposals += 1
+            feas = skill.feasible(params, cloud, backend)
+            if not feas.ok:
+                key = feas.mode.value if feas.mode else "infeasible"
+                stats.failures[key] = stats.failures.get(key, 0) + 1
+                continue
+            stats.feasible += 1
+            before = backend.object_pose()
+            result = skill.execute(params, cloud, backend, feas)
+            stats.executed += 1
+            after = backend.object_pose()
+            achieved = after @ invert(before)
+            cm, deg = pose_error(achieved @ before, params.T_o @ before)
+            if not (result.contact_kept and cm <= SUCCESS_CM and deg <= SUCCESS_DEG):
+                stats.failures["execution"] = stats.failures.get("execution", 0) + 1
+                return None, stats
+            stats.succeeded += 1
+            surf = task.surface(params.target_surface or "table")
+            mask = contact_mask(obs.object_points_ds, achieved, surf.top_z)
+            if not mask.any():
+                stats.failures["empty_mask"] = stats.failures.get("empty_mask", 0) + 1
+                return None, stats
+            stats.kept += 1
+            sample = Sample(points=obs.object_points, points_ds=obs.object_points_ds, T_o=achieved,
+                            T_o_requested=params.T_o, T_pc=dict(params.T_pc), mask=mask,
+                            surface_points=obs.surface_points[surf.name], object_id=object_id,
+                            object_size=np.asarray(task.object.shape.size), seed=seed,
+                            info={"error_cm": cm, "error_deg": deg})
+            return sample, stats
+        return None, stats
+    finally:
+        backend.close()
+
+
+def shard_seeds(seed: int, shard: int, n: int) -> list[int]:
+    """Attempt seeds of shard ``shard`` (a deterministic stream)."""
+    ss = np.random.SeedSequence([seed, shard])
+    return [int(x) for x in ss.generate_state(n, dtype=np.uint32)]
+
+
+def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str, backend: str = "pybullet",
+               max_attempts_factor: int = 30, progress_queue: Any = None) -> dict[str, Any]:
+    """Generate and atomically write shard ``shard``; returns its manifest entry."""
+    from ..registry import get_registry
+
+    reg = get_registry()
+    kept: list[Sample] = []
+    stats = ShardStats()
+    seeds = shard_seeds(seed, shard, shard_size * max_attempts_factor)
+    used = []
+    arms = list(reg.get("skill", skill).arms)
+    for k, s in enumerate(seeds):
+        object_id = shard * 100_000 + k // ATTEMPTS_PER_OBJECT
+        sample, st = attempt(skill, s, object_id, reg, backend)
+        stats.add(st)
+        used.append(s)
+        if progress_queue is not None:
+            progress_queue.put((1, int(sample is not None)))
+        if sample is not None:
+            kept.append(sample)
+            if len(kept) >= shard_size:
+                break
+    name = f"shard-{shard:05d}.npz"
+    meta = {"skill": skill, "code_version": __version__, "mask_threshold": MASK_THRESHOLD, "shard": shard,
+            "seed": seed, "attempt_seeds": used, "stats": stats.as_dict()}
+    digest = write_shard(Path(out_dir) / name, kept, arms, meta)
+    return {"file": name, "shard": shard, "samples": len(kept), "sha256": digest, "stats": stats.as_dict(),
+            "objects": sorted({s.object_id for s in kept})}
+
+
+def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, executor: str = "local",
+             address: str | None = None, seed: int = 0, shard_size: int = 50, resume: bool = False,
+             backend: str = "pybullet", on_progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
+    """Generate ``samples`` kept samples of ``skill`` into ``out_dir`` (see module doc)."""
+    from ..registry import get_registry
+
+    reg = get_registry()
+    reg.get("skill", skill)
+    out_dir = Path(out_dir)
+    if out_dir.exists() and (out_dir / "manifest.json").exists() and not resume:
+        raise RpoError(f"{out_dir} already holds a dataset; pass --resume to continue it or choose another --out")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n_shards = -(-samples // shard_size)
+    manifest = read_manifest(out_dir) if resume and (out_dir / "manifest.json").exists() else {
+        "skill": skill, "arms": list(reg.get("skill", skill).arms), "format_version": 1, "seed": seed,
+        "shard_size": shard_size, "mask_threshold": MASK_THRESHOLD, "code_version": __version__, "shards": []}
+    if resume and (manifest["skill"] != skill or manifest["seed"] != seed or manifest["shard_size"] != shard_size):
+        raise RpoError(f"{out_dir}: --resume needs the same --skill, --seed and --shard-size as the run that made it "
+                       f"(it has skill {manifest['skill']}, seed {manifest['seed']}, shard size {manifest['shard_size']})")
+    done = {s["shard"] for s in manifest["shards"]}
+    # a shard written whole but not yet in the manifest (killed between the two) is adopted
+    for i in range(n_shards):
+        p = out_dir / f"shard-{i:05d}.npz"
+        if i not in done and p.exists():
+            from .format import read_shard
+
+            arrays, meta = read_shard(p)
+            manifest["shards"].append({"file": p.name, "shard": i, "samples": int(len(arrays["seed"])),
+                                       "sha256": sha256_of(p), "stats": meta["stats"],
+                                       "objects": sorted(set(int(x) for x in arrays["object_id"]))})
+            done.add(i)
+    todo = [i for i in range(n_shards) if i not in done]
+    t0 = time.time()
+    counters = {"attempts": 0, "kept": sum(s["samples"] for s in manifest["shards"]), "target": samples}
+
+    def record(entry: dict) -> None:
+        manifest["shards"].append(entry)
+        manifest["shards"].sort(key=lambda s: s["shard"])
+        _summarise(manifest)
+        write_manifest(out_dir, manifest)
+
+    def tick(attempts: int, kept: int) -> None:
+        counters["attempts"] += attempts
+        counters["kept"] += kept
+        if on_progress:
+            el = time.time() - t0
+            rate = counters["kept"] / el * 60 if el > 0 else 0.0
+            on_progress({**counters, "elapsed_s": el, "per_min": rate,
+                         "eta_s": (samples - counters["kept"]) / (rate / 60) if rate > 0 else None})
+
+    args = [(skill, seed, i, shard_size, str(out_dir), backend) for i in todo]
+    if executor == "ray":
+        _run_ray(args, address, record, tick)
+    elif workers <= 1:
+        for a in args:
+            entry = make_shard(*a, progress_queue=_Direct(tick))
+            record(entry)
+    else:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        with ctx.Manager() as m:
+            q = m.Queue()
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+                pending = {ex.submit(make_shard, *a, progress_queue=q) for a in args}
+                while pending:
+                    finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                    while not q.empty():
+                        tick(*q.get())
+                    for f in finished:
+                        record(f.result())
+                while not q.empty():
+                    tick(*q.get())
+    _summarise(manifest)
+    write_manifest(out_dir, manifest)
+    return manifest
+
+
+class _Direct:
+    def __init__(self, fn):
+        self.fn = fn
+
+    def put(self, item):
+        self.fn(*item)
+
+
+def _run_ray(args: list[tuple], address: str | None, record: Callable, tick: Callable) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise RpoError("--executor ray needs Ray: pip install 'rpo[ray]'") from None
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote = ray.remote(make_shard)
+    refs = {remote.remote(*a): a for a in args}
+    while refs:
+        ready, _ = ray.wait(list(refs), num_returns=1)
+        for r in ready:
+            entry = ray.get(r)
+            refs.pop(r)
+            tick(entry["stats"]["attempts"], entry["samples"])
+            record(entry)
+
+
+def _summarise(manifest: dict[str, Any]) -> None:
+    total = ShardStats()
+    for s in manifest["shards"]:
+        st = ShardStats()
+        st.add(ShardStats(**{k: v for k, v in s["stats"].items() if k != "failures"}, failures=s["stats"].get("failures", {})))
+        total.add(st)
+    manifest["samples"] = sum(s["samples"] for s in manifest["shards"])
+    manifest["attempts"] = total.attempts
+    manifest["objects"] = len({o for s in manifest["shards"] for o in s.get("objects", [])})
+    manifest["stats"] = total.as_dict()
