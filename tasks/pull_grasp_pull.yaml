@@ -1,0 +1,19 @@
+# pull_grasp_pull — P→G→P: the paper's introductory example.
+#
+# A box lies on the right of the table and must end on a different face further out on
+# the right. The right palm pulls it to the front-centre, both palms reorient it there,
+# and the right palm pulls it to the goal.
+#
+#   rpo run tasks/pull_grasp_pull.yaml
+name: pull_grasp_pull
+backend: pybullet
+surfaces:
+  - {name: table, kind: table}
+object:
+  shape: {type: cuboid, size: [0.06, 0.07, 0.05]}
+  start: {surface: table, xy: [0.45, -0.22], yaw_deg: 40}
+goal:
+  stable: {surface: table, xy: [0.45, -0.2], yaw_deg: -30, rpy_deg: [90, 0, 0]}
+skeleton: [pull_right, grasp_reorient, pull_right]
+samplers: {default: heuristic}
+planner: {k_max: 10, timeout_s: 300, seed: 0}
