@@ -5,7 +5,9 @@ Errors a user can cause are printed as one message (no traceback) with exit stat
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -77,14 +79,45 @@ def _load(task: Path, set_: list[str] | None, seed: int | None):
     return t, reg, (t.planner.seed if seed is None else seed)
 
 
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send everything written to file descriptor 1 (C libraries included, e.g. pybullet's
+    banner) to stderr, so that ``--json`` output on stdout stays one clean object."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield saved
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, as_json: bool,
                  execute: bool) -> None:
-    from .report import print_report, write_outputs
+    from .report import print_report
+
+    if as_json:
+        with _stdout_to_stderr():
+            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute)
+        data = report.as_dict()
+        data["out"] = str(out_dir)
+        typer.echo(json.dumps(data, indent=2))
+    else:
+        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, console=out)
+        print_report(report, out, executed=execute, out_dir=out_dir)
+    ok = report.success if execute else bool(report.plan and report.plan.found)
+    raise typer.Exit(0 if ok else 1)
+
+
+def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, execute: bool,
+                       console: Console = err):
+    from .report import write_outputs
     from .session import run_task
 
     t, reg, seed = _load(task, set_, seed)
     out_dir = out_dir or Path("runs") / f"{t.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    console = err if as_json else out
     with console.status(f"[bold]{t.name}[/]: building the scene…") as status:
         def progress(info: dict) -> None:
             status.update(f"[bold]{t.name}[/]: planning — pass {info['pass']}, step {info['step'] + 1}/{len(t.skeleton)}, "
@@ -95,14 +128,7 @@ def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: 
 
         report = run_task(t, reg, seed=seed, execute=execute, progress=progress, on_step=on_step)
     write_outputs(report, out_dir)
-    if as_json:
-        data = report.as_dict()
-        data["out"] = str(out_dir)
-        typer.echo(json.dumps(data, indent=2))
-    else:
-        print_report(report, console, executed=execute, out_dir=out_dir)
-    ok = report.success if execute else bool(report.plan and report.plan.found)
-    raise typer.Exit(0 if ok else 1)
+    return report, out_dir
 
 
 @app.command()
