@@ -7,12 +7,19 @@ them into world-frame points, adds the depth noise of
 :class:`rpo_framework.interfaces.Observation`.
 
 Camera frames follow OpenGL (the convention of pybullet's and SAPIEN's renderers): the
-camera looks along its ``-z`` axis with ``+y`` up in the image; pixel ``(row v, col u)``
-covers ``[u, u+1) x [v, v+1)`` and is sampled at its centre.
+camera looks along its ``-z`` axis with ``+y`` up in the image. Pixel ``(row v, col u)``
+covers ``[u, u+1) x [v, v+1)`` in continuous image coordinates (v down); a renderer
+samples it at ``(u, v) + pixel_offset``: the centre ``(0.5, 0.5)`` for an exact
+rasteriser, ``(0, 1)`` for pybullet's TinyRenderer (measured: with that offset a rendered
+box back-projects onto its faces within 10 micrometres).
 
 The default rig (:func:`default_cameras`) has four cameras beyond the table's corners,
-all aimed at one focal point above the front half of the table, so an object anywhere in
-the front half is seen from four sides.
+0.9 m (horizontally) from one shared focal point at (0.35, 0, 0.15) and 0.75 m above the
+floor (0.65 m above the table), at azimuths 45, 135, -135 and -45 deg. Measured with the
+arms at home (640 x 480): a 4 cm cube anywhere with x in [0.25, 0.6] and |y| <= 0.45 is
+seen by all four cameras (at least 40 pixels each, fewest in the far corners), a 15 cm
+cube everywhere from x = 0.2; a small object closer than ~0.25 m to the robot's front is
+hidden from the rear cameras by the robot's own body and shoulders.
 """
 
 from __future__ import annotations
@@ -132,8 +139,8 @@ class CameraModel:
     def backproject(self, u: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
         """World points (K, 3) of pixel coordinates ``u`` (column), ``v`` (row) at metric depth ``z``.
 
-        ``u``, ``v`` are continuous pixel coordinates; the centre of pixel (v, u) is at
-        ``(u + 0.5, v + 0.5)``, which callers add.
+        ``u``, ``v`` are continuous image coordinates (see the module notes on where a
+        renderer samples a pixel).
         """
         K = self.intrinsics
         x = (u - K[0, 2]) / K[0, 0] * z
@@ -157,19 +164,23 @@ def default_cameras(width: int | None = None, height: int | None = None, fov_deg
     configuration's values (640 x 480, 60 deg).
     """
     cfg = robot_config()["cameras"]
-    width = int(width or cfg["width"])
-    height = int(height or cfg["height"])
-    fov_deg = float(fov_deg or cfg["fov_deg"])
-    znear = float(znear if znear is not None else cfg["znear"])
-    zfar = float(zfar if zfar is not None else cfg["zfar"])
+    return list(_rig(int(width or cfg["width"]), int(height or cfg["height"]), float(fov_deg or cfg["fov_deg"]),
+                     float(znear if znear is not None else cfg["znear"]),
+                     float(zfar if zfar is not None else cfg["zfar"])))
+
+
+@functools.lru_cache(maxsize=16)
+def _rig(width: int, height: int, fov_deg: float, znear: float, zfar: float) -> tuple[CameraModel, ...]:
+    cfg = robot_config()["cameras"]
     focal = np.asarray(cfg["focal_point"], float)
     cams = []
     for name, az in zip(cfg["names"], cfg["azimuths_deg"]):
         a = np.radians(az)
         eye = focal + np.array([cfg["distance"] * np.cos(a), cfg["distance"] * np.sin(a), 0.0])
         eye[2] = cfg["eye_z"]
-        cams.append(CameraModel(name, tuple(eye), tuple(focal), (0.0, 0.0, 1.0), width, height, fov_deg, znear, zfar))
-    return cams
+        cams.append(CameraModel(name, tuple(float(v) for v in eye), tuple(float(v) for v in focal), (0.0, 0.0, 1.0),
+                                width, height, fov_deg, znear, zfar))
+    return tuple(cams)
 
 
 def report_camera() -> CameraModel:
@@ -187,7 +198,8 @@ def _noise_enabled(noise: Any) -> bool:
 
 
 def depth_to_points(camera: CameraModel, depth: np.ndarray, mask: np.ndarray, noise: Any = None,
-                    rng: np.random.Generator | None = None, stride: int = 1) -> np.ndarray:
+                    rng: np.random.Generator | None = None, stride: int = 1,
+                    pixel_offset: tuple[float, float] = (0.5, 0.5)) -> np.ndarray:
     """World points (K, 3) of the pixels of ``mask`` in a metric ``depth`` image.
 
     With ``noise`` (a :class:`~rpo_framework.task.NoiseSettings` whose ``enabled`` is
@@ -195,6 +207,7 @@ def depth_to_points(camera: CameraModel, depth: np.ndarray, mask: np.ndarray, no
     z**2``, each pixel position a lateral Gaussian jitter of ``lateral_px`` pixels, and the
     noisy depth is quantised to multiples of ``quantization`` metres; all draws come from
     ``rng``. ``stride`` keeps every ``stride``-th row and column (for large flat surfaces).
+    ``pixel_offset`` is where the renderer samples inside a pixel (see the module notes).
     """
     mask = np.asarray(mask, bool)
     if stride > 1:
@@ -203,8 +216,8 @@ def depth_to_points(camera: CameraModel, depth: np.ndarray, mask: np.ndarray, no
         mask = mask & sub
     v, u = np.nonzero(mask)
     z = np.asarray(depth, np.float64)[v, u]
-    uu = u.astype(np.float64) + 0.5
-    vv = v.astype(np.float64) + 0.5
+    uu = u.astype(np.float64) + pixel_offset[0]
+    vv = v.astype(np.float64) + pixel_offset[1]
     if _noise_enabled(noise) and len(z):
         if rng is None:
             raise ValueError("depth noise needs a numpy Generator")
@@ -241,11 +254,13 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 @dataclass
 class CameraFrame:
-    """One rendered camera: metric depth (H, W) and an integer label image (H, W)."""
+    """One rendered camera: metric depth (H, W), an integer label image (H, W) and where
+    the renderer samples inside a pixel."""
 
     camera: CameraModel
     depth: np.ndarray
     labels: np.ndarray
+    pixel_offset: tuple[float, float] = (0.5, 0.5)
     info: dict[str, Any] = field(default_factory=dict)
 
 
@@ -263,7 +278,7 @@ def segment_points(frames: Sequence[CameraFrame], label_values: Sequence[int], n
             counts.append(0)
             continue
         mask = np.isin(fr.labels, values) & (fr.depth < fr.camera.zfar * 0.999)
-        pts = depth_to_points(fr.camera, fr.depth, mask, noise, rng, stride)
+        pts = depth_to_points(fr.camera, fr.depth, mask, noise, rng, stride, fr.pixel_offset)
         chunks.append(pts)
         counts.append(int(mask.sum()))
     P = np.concatenate(chunks) if chunks else np.zeros((0, 3))
@@ -294,8 +309,10 @@ def make_observation(frames: Sequence[CameraFrame], object_labels: Sequence[int]
     obj_raw, obj_px = segment_points(frames, object_labels, noise, rng)
     obj = voxel_downsample(obj_raw, object_voxel)
     surfaces = {}
+    # Surfaces are large and flat: every other pixel row/column at 640 x 480 is plenty for
+    # a 1 cm grid.
+    stride = max(1, int(round(max(fr.camera.width for fr in frames) / 320))) if frames else 1
     for name, labels in surface_labels.items():
-        stride = max(1, int(round(max(fr.camera.width for fr in frames) / 320))) if frames else 1
         raw, _ = segment_points(frames, labels, noise, rng, stride=stride)
         surfaces[name] = voxel_downsample(raw, surface_voxel)
     ds = downsample_uniform(obj, n_points, rng) if len(obj) else np.zeros((0, 3))

@@ -21,7 +21,7 @@ Collision and visual geometry are boxes: every arm link is the axis-aligned box 
 plate behind the gel (filling ``mpalms_all_coarse`` above the body), the gel pad is
 ``mpalms_gel``; the robot body is a stack of boxes inside its extents that leaves room for
 the shoulders (a single box of the body's extents would swallow the first arm links).
-Masses are plausible guesses for a YuMi (about 9 kg per arm); inertias are those of solid
+Masses are plausible guesses for a YuMi (about 8 kg per arm); inertias are those of solid
 boxes of the link's extents.
 """
 
@@ -33,21 +33,24 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-# Plausible link masses (kg); the real arm weighs ~9.5 kg. The palm and gel are light so
-# that the 1 N compliance springs can hold them against gravity.
+# Plausible link masses (kg), about 8 kg per arm. The palm and its gel pad must not be
+# too light: with a 50 g palm and a 5 g pad, pybullet's solver let a palm pressed on a box
+# push it sideways by up to 15 cm during a straight 10 cm pull; from ~100 g / 20 g on the
+# box follows the palm to a few millimetres. (Pressing down, the palm's weight adds to
+# the 1 N of its compliance spring.)
 LINK_MASS = {1: 2.0, 2: 1.6, 3: 1.4, 4: 1.2, 5: 0.9, 6: 0.6, 7: 0.25}
-PALM_MASS = 0.05
-GEL_MASS = 0.005
+PALM_MASS = 0.25
+GEL_MASS = 0.05
 TIP_MASS = 0.001
 BODY_MASS = 15.0
 TABLE_MASS = 10.0
 
-# Boxes of the robot body in the yumi_body frame (min, max): a base block up to the
-# shoulders' height and a narrower, lower-reaching "torso" behind the shoulder joints,
-# all inside the facts' body extents.
+# Boxes of the robot body in the yumi_body frame (min, max), inside the facts' body
+# extents: the full-width base block up to 0.16 m and, above it, a narrower torso behind
+# the shoulder joints (x <= -0.04, |y| <= 0.12) that leaves the elbows room to fold back.
 BODY_BOXES = [
     ((-0.3607, -0.1997, -0.1), (0.1349, 0.1997, 0.16)),
-    ((-0.3607, -0.1997, 0.16), (-0.04, 0.1997, 0.4709)),
+    ((-0.3607, -0.12, 0.16), (-0.04, 0.12, 0.4709)),
 ]
 
 COLORS = {

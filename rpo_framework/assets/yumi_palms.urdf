@@ -13,8 +13,8 @@
     <inertial><origin xyz="-0.1129 0 0.18545" rpy="0 0 0"/><mass value="15"/><inertia ixx="0.606809" ixy="0" ixz="0" iyy="0.714433" iyz="0" izz="0.506425"/></inertial>
     <visual><origin xyz="-0.1129 0 0.03" rpy="0 0 0"/><geometry><box size="0.4956 0.3994 0.26"/></geometry><material name="body"/></visual>
     <collision><origin xyz="-0.1129 0 0.03" rpy="0 0 0"/><geometry><box size="0.4956 0.3994 0.26"/></geometry></collision>
-    <visual><origin xyz="-0.20035 0 0.31545" rpy="0 0 0"/><geometry><box size="0.3207 0.3994 0.3109"/></geometry><material name="body"/></visual>
-    <collision><origin xyz="-0.20035 0 0.31545" rpy="0 0 0"/><geometry><box size="0.3207 0.3994 0.3109"/></geometry></collision>
+    <visual><origin xyz="-0.20035 0 0.31545" rpy="0 0 0"/><geometry><box size="0.3207 0.24 0.3109"/></geometry><material name="body"/></visual>
+    <collision><origin xyz="-0.20035 0 0.31545" rpy="0 0 0"/><geometry><box size="0.3207 0.24 0.3109"/></geometry></collision>
   </link>
   <link name="table_top">
     <inertial><origin xyz="0 0 -0.00955" rpy="0 0 0"/><mass value="10"/><inertia ixx="0.799005" ixy="0" ixz="0" iyy="0.833637" iyz="0" izz="1.63203"/></inertial>
@@ -57,7 +57,7 @@
     <collision><origin xyz="0 0 0.00075" rpy="0 0 0"/><geometry><box size="0.063 0.063 0.0235"/></geometry></collision>
   </link>
   <link name="yumi_palm_r">
-    <inertial><origin xyz="0 -0.01895 0.0841" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="0.0001603" ixy="0" ixz="0" iyy="0.00013592" iyz="0" izz="6.04602e-05"/></inertial>
+    <inertial><origin xyz="0 -0.01895 0.0841" rpy="0 0 0"/><mass value="0.25"/><inertia ixx="0.000801501" ixy="0" ixz="0" iyy="0.000679602" iyz="0" izz="0.000302301"/></inertial>
     <visual><origin xyz="0 -0.0014 0.0045" rpy="0 0 0"/><geometry><box size="0.063 0.063 0.009"/></geometry><material name="palm"/></visual>
     <collision><origin xyz="0 -0.0014 0.0045" rpy="0 0 0"/><geometry><box size="0.063 0.063 0.009"/></geometry></collision>
     <visual><origin xyz="0 -0.01895 0.0604" rpy="0 0 0"/><geometry><box size="0.0658 0.1009 0.0898"/></geometry><material name="palm"/></visual>
@@ -66,7 +66,7 @@
     <collision><origin xyz="0 -0.0637 0.13675" rpy="0 0 0"/><geometry><box size="0.0658 0.01 0.0629"/></geometry></collision>
   </link>
   <link name="yumi_gel_r">
-    <inertial><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><mass value="0.005"/><inertia ixx="1.51808e-06" ixy="0" ixz="0" iyy="2.6417e-06" iyz="0" izz="1.1297e-06"/></inertial>
+    <inertial><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="1.51808e-05" ixy="0" ixz="0" iyy="2.6417e-05" iyz="0" izz="1.1297e-05"/></inertial>
     <visual><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><geometry><box size="0.052 0.0027 0.0603"/></geometry><material name="gel"/></visual>
     <collision><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><geometry><box size="0.052 0.0027 0.0603"/></geometry></collision>
   </link>
@@ -109,7 +109,7 @@
     <collision><origin xyz="0 0 0.00075" rpy="0 0 0"/><geometry><box size="0.063 0.063 0.0235"/></geometry></collision>
   </link>
   <link name="yumi_palm_l">
-    <inertial><origin xyz="0 -0.01895 0.0841" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="0.0001603" ixy="0" ixz="0" iyy="0.00013592" iyz="0" izz="6.04602e-05"/></inertial>
+    <inertial><origin xyz="0 -0.01895 0.0841" rpy="0 0 0"/><mass value="0.25"/><inertia ixx="0.000801501" ixy="0" ixz="0" iyy="0.000679602" iyz="0" izz="0.000302301"/></inertial>
     <visual><origin xyz="0 -0.0014 0.0045" rpy="0 0 0"/><geometry><box size="0.063 0.063 0.009"/></geometry><material name="palm"/></visual>
     <collision><origin xyz="0 -0.0014 0.0045" rpy="0 0 0"/><geometry><box size="0.063 0.063 0.009"/></geometry></collision>
     <visual><origin xyz="0 -0.01895 0.0604" rpy="0 0 0"/><geometry><box size="0.0658 0.1009 0.0898"/></geometry><material name="palm"/></visual>
@@ -118,7 +118,7 @@
     <collision><origin xyz="0 -0.0637 0.13675" rpy="0 0 0"/><geometry><box size="0.0658 0.01 0.0629"/></geometry></collision>
   </link>
   <link name="yumi_gel_l">
-    <inertial><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><mass value="0.005"/><inertia ixx="1.51808e-06" ixy="0" ixz="0" iyy="2.6417e-06" iyz="0" izz="1.1297e-06"/></inertial>
+    <inertial><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="1.51808e-05" ixy="0" ixz="0" iyy="2.6417e-05" iyz="0" izz="1.1297e-05"/></inertial>
     <visual><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><geometry><box size="0.052 0.0027 0.0603"/></geometry><material name="gel"/></visual>
     <collision><origin xyz="0 -0.07005 0.13515" rpy="0 0 0"/><geometry><box size="0.052 0.0027 0.0603"/></geometry></collision>
   </link>

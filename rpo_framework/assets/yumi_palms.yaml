@@ -66,6 +66,6 @@ cameras:
   names: [front_left, back_left, back_right, front_right]
   azimuths_deg: [45, 135, -135, -45]
   report:
-    eye: [1.25, 0.0, 0.85]
-    target: [0.3, 0.0, 0.2]
+    eye: [1.45, 0.0, 1.0]
+    target: [0.2, 0.0, 0.3]
     fov_deg: 50

@@ -5,12 +5,12 @@ joint vectors. OMPL 2.x's nanobind bindings differ from the old Boost.Python one
 ``ScopedState``; states are allocated from the space and indexed ``s[j]``); see the
 platform notes. OMPL draws every random number from generators seeded from one global
 seed generator, so re-seeding it before each query (:func:`plan_joint_path` does) makes a
-query deterministic.
+query deterministic, as long as RRTConnect finishes within its time limit and the path
+simplification is bounded by steps rather than time (it is).
 """
 
 from __future__ import annotations
 
-import time
 from typing import Callable
 
 import numpy as np
@@ -52,10 +52,13 @@ def plan_joint_path(
         is_valid: ``is_valid(q) -> bool`` for a ``(D,)`` joint vector.
         q_start, q_goal: ``(D,)`` endpoints; both must be valid and within the bounds.
         lower, upper: ``(D,)`` joint limits.
-        timeout: seconds for RRTConnect; simplification gets at most a further
-            ``max(0.05, timeout / 4)`` seconds.
+        timeout: seconds for RRTConnect (simplification comes on top; it is bounded by a
+            number of steps, typically tens of milliseconds).
         seed: seeds OMPL's generators so the same query gives the same path.
-        simplify: shortcut and smooth the solution (``simplifySolution``).
+        simplify: shorten the solution with OMPL's path simplifier (rope shortcutting,
+            vertex reduction, collapsing close vertices). ``SimpleSetup.simplifySolution``
+            is not used: with a time limit its result depends on the machine's load, and
+            without one (``simplifyMax``) it is slower and gives longer paths here.
         resolution: joint-space distance (radians) between checks along each motion.
 
     Returns:
@@ -92,14 +95,19 @@ def plan_joint_path(
     ss.setStartAndGoalStates(start, goal)
     ss.setPlanner(og.RRTConnect(si))
     ss.setup()
-    t0 = time.perf_counter()
     ss.solve(float(timeout))
     if not ss.haveExactSolutionPath():
         return None
+    solution = ss.getSolutionPath()
     if simplify:
-        left = float(timeout) - (time.perf_counter() - t0)
-        ss.simplifySolution(max(0.05, min(left, timeout / 4)))
-    states = ss.getSolutionPath().getStates()
+        # Step-bounded shortcutting (deterministic for a seed), not the time-bounded
+        # simplifySolution(t), whose result depends on the machine's load.
+        simplifier = ss.getPathSimplifier()
+        simplifier.ropeShortcutPath(solution)
+        simplifier.reduceVertices(solution)
+        simplifier.collapseCloseVertices(solution)
+        simplifier.ropeShortcutPath(solution)
+    states = solution.getStates()
     path = np.array([[s[j] for j in range(d)] for s in states], float)
     path[0], path[-1] = q_start, q_goal
     return path

@@ -1,0 +1,1107 @@
+"""The pybullet simulator backend: physics, simulated RGB-D cameras, kinematics, collisions.
+
+Two pybullet clients per backend, both ``DIRECT`` (the physics one ``GUI`` on request) and
+neither the global default client, so several backends can live in one process:
+
+* the **physics world** holds the robot (palm compliance joints active), the surfaces and
+  the dynamic object; only :meth:`PybulletBackend.execute`, :meth:`~PybulletBackend.step`
+  and the explicit setters change it;
+* the **query world** is a kinematics-only twin (palm joints fixed at 0, nothing ever
+  stepped) in which :class:`PybulletRobot` answers FK, IK and collision queries by
+  teleporting its own copy of the robot. It mirrors the physics world's object pose before
+  every query, so queries see the true scene yet can never disturb it.
+
+Collision names (``Robot.in_collision`` allow-lists, :meth:`PybulletBackend.contacts`):
+``arm_left``/``arm_right`` (links 1-7), ``palm_left``/``palm_right`` (palm body and gel
+pad), ``robot_body``, ``object``, and each surface's name (the robot's own table link is
+the surface of ``kind: table``, ``"table"`` when the task lists none); the physics world
+also has an invisible ``floor`` at z = 0 under the table.
+
+Beyond the :class:`~rpo_framework.interfaces.Robot` interface, :class:`PybulletRobot`
+offers ``ik(..., restarts=, avoid_collisions=, q_other=, allow=, check_object=)``,
+``plan_transit(..., allow=, seed=, simplify=)``, ``jacobian(arm, q_arm)``,
+``compliance_travel(arm)``, ``link_pose(link, q)`` and the context manager
+``object_at(T)`` (collision queries against a hypothetical object pose).
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+import re
+import tempfile
+import warnings
+import weakref
+import xml.etree.ElementTree as ET
+from contextlib import contextmanager
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from rpo_framework import hookimpl
+from rpo_framework.errors import BackendUnavailable, RpoError
+from rpo_framework.geometry import invert, make_transform, matrix_to_quat, pose_error, rpy_to_matrix
+from rpo_framework.interfaces import (
+    Backend,
+    CollisionReport,
+    ExecutionResult,
+    JointTrajectory,
+    Observation,
+    Robot,
+)
+from rpo_framework.motion import interpolate_path, plan_joint_path
+from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
+from rpo_framework.task import TABLE_TOP_Z, Bottle, Cuboid, Cylinder, MeshShape
+
+try:
+    import pybullet as pb
+except ImportError:  # pragma: no cover - pybullet is a hard dependency of rpo
+    pb = None
+
+ARM_NAMES = ("left", "right")
+#: Penetration depth (metres) beyond which two shapes count as colliding; exact touching
+#: (and numerical noise around it) does not.
+COLLISION_TOLERANCE = 1e-4
+#: IK acceptance: FK of the solution within this distance (m) and angle (deg) of the target.
+IK_TOL_M = 0.002
+IK_TOL_DEG = 2.0
+#: Joint speed (rad/s) of the approach segment ``execute`` adds when a trajectory does not
+#: start at the robot's current configuration.
+APPROACH_SPEED = 1.0
+#: ``execute`` keeps holding the final waypoint until every arm joint is this close (rad)...
+SETTLE_TOL = 2e-3
+#: ... or this long (s) has passed; ``ok`` requires the final error under TRACK_TOL.
+SETTLE_MAX_S = 0.5
+TRACK_TOL = 0.02
+#: Settling of the object when a scene is built: at least / at most this long (s), and
+#: until its speed is below these (m/s, rad/s).
+SETTLE_MIN_S, SETTLE_LIMIT_S = 0.25, 2.0
+SETTLE_LIN, SETTLE_ANG = 2e-3, 2e-2
+#: Legs of raised box surfaces: side length (m) and inset from the top's edge (m).
+LEG_SIZE, LEG_INSET = 0.02, 0.01
+#: Pixel sampling position of pybullet's TinyRenderer (see rpo_framework.perception).
+TINY_PIXEL_OFFSET = (0.0, 1.0)
+
+
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+
+
+@hookimpl
+def rpo_register_backends():
+    return [PybulletBackend]
+
+
+# ------------------------------------------------------------------------------- helpers
+
+
+def _urdf_text() -> str:
+    return resources.files("rpo_framework").joinpath("assets", robot_config()["urdf"]).read_text()
+
+
+def _kinematic_urdf(text: str) -> str:
+    """The robot with its palm and gel joints fixed at 0 (the query world's copy)."""
+    cfg = robot_config()["compliance"]["joints"]
+    for name in [*cfg["left"], *cfg["right"]]:
+        text, n = re.subn(rf'(<joint name="{name}" type=)"prismatic"', r'\1"fixed"', text)
+        if n != 1:
+            raise RuntimeError(f"robot description has no prismatic joint {name!r}")
+    return text
+
+
+def _pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
+    T = np.asarray(T, float)
+    return T[:3, 3].tolist(), matrix_to_quat(T[:3, :3]).tolist()
+
+
+def _pb_to_pose(pos, orn) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = np.reshape(pb.getMatrixFromQuaternion(orn), (3, 3))
+    T[:3, 3] = pos
+    return T
+
+
+@contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence C-level output on stdout (pybullet's VHACD prints its whole log there)."""
+    import os
+    import sys
+
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # captured or replaced stdout: nothing to do
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+#: Open pybullet clients of this module: client id -> serial of the _World using it.
+#: pybullet reuses client ids after a disconnect, so late finalizers check the serial.
+_LIVE_WORLDS: dict[int, int] = {}
+_WORLD_SERIAL = itertools.count(1)
+
+
+@dataclass
+class _Entity:
+    """A named collision/segmentation entity: (body, link) pairs in one client."""
+
+    name: str
+    parts: list[tuple[int, int]]
+
+
+class _World:
+    """One pybullet client holding the scene of a task.
+
+    A ``kinematic`` world (the query world) loads the robot with its palm joints fixed,
+    creates no visual shapes and is never stepped; its object copy is teleported to the
+    physics world's object pose before each query.
+    """
+
+    def __init__(self, task: Any, kinematic: bool, gui: bool, time_step: float, tmpdir: Path,
+                 object_file: Path | None):
+        self.kinematic = kinematic
+        mode = pb.GUI if (gui and not kinematic) else pb.DIRECT
+        self.cid = pb.connect(mode)
+        if self.cid < 0:
+            raise BackendUnavailable("pybullet: cannot connect to a physics server"
+                                     + (" (a GUI is already open in this process?)" if mode == pb.GUI else ""))
+        self.serial = next(_WORLD_SERIAL)
+        _LIVE_WORLDS[self.cid] = self.serial
+        c = self.cid
+        pb.resetSimulation(physicsClientId=c)
+        pb.setPhysicsEngineParameter(fixedTimeStep=time_step, deterministicOverlappingPairs=1, physicsClientId=c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        cfg = robot_config()
+
+        # ---------------------------------------------------------------- robot
+        text = _urdf_text()
+        urdf = tmpdir / ("yumi_palms_kinematic.urdf" if kinematic else "yumi_palms.urdf")
+        urdf.write_text(_kinematic_urdf(text) if kinematic else text)
+        self.robot = pb.loadURDF(str(urdf), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
+                                 flags=pb.URDF_USE_SELF_COLLISION, physicsClientId=c)
+        self.joint_index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {"world": -1}
+        self.limits: dict[int, tuple[float, float]] = {}
+        movable = []
+        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
+            info = pb.getJointInfo(self.robot, j, physicsClientId=c)
+            self.joint_index[info[1].decode()] = j
+            self.link_index[info[12].decode()] = j
+            self.limits[j] = (info[8], info[9])
+            if info[2] != pb.JOINT_FIXED:
+                movable.append(j)
+        self.arm_joints = {arm: [self.joint_index[n] for n in cfg["arm_joint_order"][arm]] for arm in ARM_NAMES}
+        self.all_arm_joints = self.arm_joints["left"] + self.arm_joints["right"]
+        self.movable = movable
+        self.tip_link = {arm: self.link_index[cfg["links"]["tip"][arm]] for arm in ARM_NAMES}
+        self.compliance_joints = {arm: [self.joint_index[n] for n in cfg["compliance"]["joints"][arm]]
+                                  for arm in ARM_NAMES} if not kinematic else {}
+        self._filter_self_collisions(cfg)
+
+        table_name = next((s.name for s in task.surfaces if s.kind == "table"), "table")
+        self.table_link = self.link_index[cfg["links"]["table"]]
+        links = cfg["links"]
+        groups: dict[str, list[tuple[int, int]]] = {}
+        for arm in ARM_NAMES:
+            groups[f"arm_{arm}"] = [(self.robot, self.link_index[n]) for n in links["arm"][arm]]
+            groups[f"palm_{arm}"] = [(self.robot, self.link_index[n]) for n in links["palm"][arm]]
+        groups["robot_body"] = [(self.robot, -1)] + [(self.robot, self.link_index[n]) for n in links["body"]]
+        groups[table_name] = [(self.robot, self.table_link)]
+
+        # ---------------------------------------------------------------- surfaces
+        self.surface_bodies: dict[str, list[int]] = {}  # name -> [top body, (legs body)]
+        for s in task.surfaces:
+            if s.kind == "table":
+                pb.changeDynamics(self.robot, self.table_link, lateralFriction=s.friction, physicsClientId=c)
+                continue
+            bodies = self._add_box_surface(s)
+            self.surface_bodies[s.name] = bodies
+            groups[s.name] = [(b, -1) for b in bodies]
+        if not any(s.kind == "table" for s in task.surfaces):
+            pb.changeDynamics(self.robot, self.table_link, lateralFriction=cfg["table_lateral_friction"],
+                              physicsClientId=c)
+        for arm in ARM_NAMES:
+            pb.changeDynamics(self.robot, self.link_index[links["gel"][arm]],
+                              lateralFriction=cfg["gel_lateral_friction"], physicsClientId=c)
+
+        if not kinematic:  # an (invisible: rendering it costs a third of observe()) floor
+            floor = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)  # catches what falls
+            groups["floor"] = [(pb.createMultiBody(0.0, floor, -1, [0, 0, 0], physicsClientId=c), -1)]
+
+        # ---------------------------------------------------------------- object
+        self.object, self.object_com = self._add_object(task, object_file)
+        groups["object"] = [(self.object, -1)]
+        self.entities = {name: _Entity(name, parts) for name, parts in groups.items()}
+        self.name_of: dict[tuple[int, int], str] = {}
+        for ent in self.entities.values():
+            for part in ent.parts:
+                self.name_of[part] = ent.name
+        for arm in ARM_NAMES:  # the tip frames (no geometry) belong to the palms
+            self.name_of[(self.robot, self.tip_link[arm])] = f"palm_{arm}"
+        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):  # anything else: the body
+            self.name_of.setdefault((self.robot, j), "robot_body")
+        if kinematic:
+            # The query world never needs object-vs-surface contacts.
+            for s_bodies in self.surface_bodies.values():
+                for b in s_bodies:
+                    pb.setCollisionFilterPair(self.object, b, -1, -1, 0, physicsClientId=c)
+            pb.setCollisionFilterPair(self.object, self.robot, -1, self.table_link, 0, physicsClientId=c)
+
+    # ------------------------------------------------------------------ building
+
+    def _filter_self_collisions(self, cfg: dict) -> None:
+        sc = cfg["self_collision"]
+        links = cfg["links"]
+        for arm in ARM_NAMES:
+            chain = [self.link_index[n] for n in links["arm"][arm]] + [self.link_index[n] for n in links["palm"][arm]]
+            for i in range(len(chain)):
+                for k in range(i + 1, len(chain)):
+                    if k - i <= sc["skip_chain_distance"]:
+                        pb.setCollisionFilterPair(self.robot, self.robot, chain[i], chain[k], 0,
+                                                  physicsClientId=self.cid)
+        for a, b in sc["skip_pairs"]:
+            pb.setCollisionFilterPair(self.robot, self.robot, self.link_index[a], self.link_index[b], 0,
+                                      physicsClientId=self.cid)
+
+    def _add_box_surface(self, s: Any) -> list[int]:
+        c = self.cid
+        sx, sy, th = s.size
+        R = rpy_to_matrix([0.0, 0.0, math.radians(s.yaw_deg)])
+        top = np.asarray(s.top, float)
+        quat = matrix_to_quat(R).tolist()
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, th / 2], physicsClientId=c)
+        vis = -1 if self.kinematic else pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, th / 2], rgbaColor=[0.55, 0.42, 0.3, 1.0], physicsClientId=c)
+        body = pb.createMultiBody(0.0, col, vis, (top - [0, 0, th / 2]).tolist(), quat, physicsClientId=c)
+        pb.changeDynamics(body, -1, lateralFriction=s.friction, physicsClientId=c)
+        bodies = [body]
+        bottom = top[2] - th
+        if s.legs and bottom > TABLE_TOP_Z + 1e-3:
+            h = bottom - TABLE_TOP_Z
+            hx, hy = sx / 2 - LEG_INSET - LEG_SIZE / 2, sy / 2 - LEG_INSET - LEG_SIZE / 2
+            offsets = [[ox, oy, -th - h / 2] for ox in (-hx, hx) for oy in (-hy, hy)]
+            he = [LEG_SIZE / 2, LEG_SIZE / 2, h / 2]
+            cols = pb.createCollisionShapeArray([pb.GEOM_BOX] * 4, halfExtents=[he] * 4,
+                                                collisionFramePositions=offsets, physicsClientId=c)
+            lvis = -1 if self.kinematic else pb.createVisualShapeArray(
+                [pb.GEOM_BOX] * 4, halfExtents=[he] * 4, visualFramePositions=offsets,
+                rgbaColors=[[0.4, 0.3, 0.22, 1.0]] * 4, physicsClientId=c)
+            legs = pb.createMultiBody(0.0, cols, lvis, top.tolist(), quat, physicsClientId=c)
+            pb.changeDynamics(legs, -1, lateralFriction=s.friction, physicsClientId=c)
+            bodies.append(legs)
+        return bodies
+
+    def _add_object(self, task: Any, object_file: Path | None) -> tuple[int, np.ndarray]:
+        """The task's object at its start pose; returns the body and its centre of mass in
+        the body frame (pybullet poses bodies by their centre of mass)."""
+        c = self.cid
+        spec, shape = task.object, task.object.shape
+        color = list(spec.color)
+        visual = not self.kinematic
+        com = np.zeros(3)
+        vis = -1
+        if isinstance(shape, Cuboid):
+            he = [v / 2 for v in shape.size]
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=he, physicsClientId=c)
+            if visual:
+                vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=he, rgbaColor=color, physicsClientId=c)
+        elif isinstance(shape, Cylinder):
+            col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=shape.radius, height=shape.height, physicsClientId=c)
+            if visual:
+                vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=shape.radius, length=shape.height,
+                                           rgbaColor=color, physicsClientId=c)
+        elif isinstance(shape, (Bottle, MeshShape)):
+            mesh = spec.mesh
+            com = np.asarray(mesh.center_mass if mesh.is_volume else mesh.bounds.mean(axis=0), float)
+            if object_file is not None:  # convex decomposition: an .obj of convex parts
+                col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(object_file), physicsClientId=c)
+            else:  # pybullet takes the convex hull of the vertices
+                col = pb.createCollisionShape(pb.GEOM_MESH, vertices=np.asarray(mesh.convex_hull.vertices).tolist(),
+                                              physicsClientId=c)
+            if visual:
+                vis = pb.createVisualShape(pb.GEOM_MESH, vertices=np.asarray(mesh.vertices).tolist(),
+                                           indices=np.asarray(mesh.faces).ravel().tolist(), rgbaColor=color,
+                                           physicsClientId=c)
+        else:
+            raise RpoError(f"object.shape: the pybullet backend cannot build {type(shape).__name__}")
+        pos, orn = _pose_to_pb(task.start_pose())  # createMultiBody takes the body frame's pose
+        body = pb.createMultiBody(spec.mass, col, vis, pos, orn, baseInertialFramePosition=com.tolist(),
+                                  physicsClientId=c)
+        pb.changeDynamics(body, -1, lateralFriction=spec.friction, physicsClientId=c)
+        return body, com
+
+    # ------------------------------------------------------------------ state
+
+    def object_state(self) -> tuple:
+        """The object's raw pybullet base pose (centre-of-mass frame): (pos, quat)."""
+        return pb.getBasePositionAndOrientation(self.object, physicsClientId=self.cid)
+
+    def object_pose(self) -> np.ndarray:
+        """World pose of the object's body frame (its mesh frame, not its centre of mass)."""
+        pos, orn = self.object_state()
+        return _pb_to_pose(pos, orn) @ make_transform(None, -self.object_com)
+
+    def set_object_pose(self, T: np.ndarray) -> None:
+        pos, orn = _pose_to_pb(np.asarray(T, float) @ make_transform(None, self.object_com))
+        pb.resetBasePositionAndOrientation(self.object, pos, orn, physicsClientId=self.cid)
+        pb.resetBaseVelocity(self.object, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
+
+    def set_joints(self, joints: Sequence[int], values: Sequence[float]) -> None:
+        c, r = self.cid, self.robot
+        for j, v in zip(joints, values):
+            pb.resetJointState(r, j, v, 0.0, physicsClientId=c)
+
+    def get_joints(self, joints: Sequence[int]) -> np.ndarray:
+        states = pb.getJointStates(self.robot, joints, physicsClientId=self.cid)
+        return np.array([s[0] for s in states], float)
+
+    def link_pose(self, link: int) -> np.ndarray:
+        st = pb.getLinkState(self.robot, link, computeForwardKinematics=True, physicsClientId=self.cid)
+        return _pb_to_pose(st[4], st[5])
+
+    def close(self) -> None:
+        _close_world(self.cid, self.serial)
+
+
+def _close_world(cid: int, serial: int) -> None:
+    """Disconnect client ``cid`` if it still belongs to the world ``serial``."""
+    if _LIVE_WORLDS.get(cid) != serial:
+        return
+    del _LIVE_WORLDS[cid]
+    try:
+        pb.disconnect(physicsClientId=cid)
+    except Exception:  # already gone (e.g. the GUI window was closed)
+        pass
+
+
+# ------------------------------------------------------------------------ numerical IK
+
+
+class _ArmChain:
+    """Numerical IK of one 7-DOF arm, in numpy, from the robot description's joint origins.
+
+    pybullet's own ``calculateInverseKinematics`` was measured unfit here: with null-space
+    limits it reached 0 of 30 known-reachable palm-down poses, without them it needs ~20
+    re-solves (6 ms) and still misses a quarter. This solver runs damped least squares on
+    a batch of seeds at once (forward kinematics and Jacobian for all of them in a few
+    array operations), clamps to the joint limits after every step, and draws its restart
+    seeds from a fixed library of configurations whose tips lie over the table, nearest to
+    the target pose first. Results are verified with pybullet's own forward kinematics.
+    """
+
+    def __init__(self, urdf_text: str, joint_names: Sequence[str], tip_link: str, lower: np.ndarray,
+                 upper: np.ndarray, library_seed: int = 7, library_size: int = 6000):
+        joints = {}
+        for j in ET.fromstring(urdf_text).findall("joint"):
+            o = j.find("origin")
+            xyz = [float(v) for v in o.get("xyz", "0 0 0").split()] if o is not None else [0.0] * 3
+            rpy = [float(v) for v in o.get("rpy", "0 0 0").split()] if o is not None else [0.0] * 3
+            ax = j.find("axis")
+            joints[j.get("name")] = {"parent": j.find("parent").get("link"), "child": j.find("child").get("link"),
+                                     "T": make_transform(rpy_to_matrix(rpy), xyz),
+                                     "axis": [float(v) for v in ax.get("xyz").split()] if ax is not None else None}
+        by_child = {v["child"]: v for v in joints.values()}
+        for n in joint_names:
+            if not np.allclose(joints[n]["axis"], [0, 0, 1]):
+                raise RuntimeError(f"joint {n}: the IK assumes z joint axes")
+        base, link = np.eye(4), joints[joint_names[0]]["parent"]
+        while link in by_child:  # world -> parent of the first joint
+            base = by_child[link]["T"] @ base
+            link = by_child[link]["parent"]
+        tip, link = np.eye(4), tip_link
+        while link != joints[joint_names[-1]]["child"]:  # last arm link -> tip (palm joint at 0)
+            tip = by_child[link]["T"] @ tip
+            link = by_child[link]["parent"]
+        self.base, self.tip = base, tip
+        self.O = np.stack([joints[n]["T"] for n in joint_names])
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        rng = np.random.default_rng(library_seed)
+        Q = rng.uniform(self.lower, self.upper, (library_size, 7))
+        T = self.fk(Q)[0]
+        p = T[:, :3, 3]
+        over_table = (p[:, 0] > -0.05) & (p[:, 0] < 0.75) & (np.abs(p[:, 1]) < 0.7) & (p[:, 2] > 0.1) & (p[:, 2] < 0.7)
+        self.lib_q, self.lib_p = Q[over_table], p[over_table]
+        self.lib_R = T[over_table, :3, :3].reshape(-1, 9)
+
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Batched FK: ``q`` (B, 7) -> tip poses (B, 4, 4), joint origins and z axes (B, 7, 3)."""
+        q = np.atleast_2d(np.asarray(q, float))
+        c, s = np.cos(q)[..., None], np.sin(q)[..., None]
+        M = np.empty((len(q), 7, 4, 4))  # origin_i @ Rz(q_i)
+        M[...] = self.O
+        M[..., :, 0] = c * self.O[:, :, 0] + s * self.O[:, :, 1]
+        M[..., :, 1] = c * self.O[:, :, 1] - s * self.O[:, :, 0]
+        F = np.empty((len(q), 7, 4, 4))  # joint frames in the world
+        T = self.base
+        for i in range(7):
+            T = F[:, i] = T @ M[:, i]
+        return T @ self.tip, F[:, :, :3, 3], F[:, :, :3, 2]
+
+    def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tip poses (B, 4, 4) and geometric Jacobians (B, 6, 7), world frame, linear rows
+        first, for ``q`` (B, 7)."""
+        T, P, Z = self.fk(q)
+        J = np.empty((len(T), 6, 7))
+        J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, T[:, None, :3, 3] - P)  # z_i x (p - p_i)
+        J[:, 3:] = np.transpose(Z, (0, 2, 1))
+        return T, J
+
+    def nearest_seeds(self, T: np.ndarray, k: int) -> np.ndarray:
+        """The ``k`` library configurations whose tip poses are closest to ``T``."""
+        d = (np.linalg.norm(self.lib_p - T[:3, 3], axis=1)
+             + 0.15 * np.linalg.norm(self.lib_R - T[:3, :3].ravel(), axis=1))
+        k = min(k, len(d))
+        idx = np.argpartition(d, k - 1)[:k]
+        return self.lib_q[idx[np.argsort(d[idx], kind="stable")]]
+
+    def solve(self, T: np.ndarray, seeds: np.ndarray, iters: int, patience: int = 8, lam: float = 0.005,
+              tol_p: float = 1e-4, tol_r: float = 1e-3, max_step: float = 0.8) -> np.ndarray:
+        """Damped least squares from every seed (B, 7) at once.
+
+        Converged seeds (0.1 mm, 0.06 deg) stop moving; the others go on for at most
+        ``patience`` iterations after the first convergence (or ``iters`` in all).
+        Returns the converged configurations (K, 7) in seed order, K >= 0.
+        """
+        q = np.array(seeds, float)
+        done = np.zeros(len(q), bool)
+        damp = np.eye(6) * lam ** 2
+        pt, Rt = T[:3, 3], T[:3, :3]
+        left = iters
+        for _ in range(iters + 1):
+            Tq, P, Z = self.fk(q)
+            p = Tq[:, :3, 3]
+            ep = pt - p
+            Re = Rt @ np.transpose(Tq[:, :3, :3], (0, 2, 1))
+            ang = np.arccos(np.clip((Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) / 2, -1.0, 1.0))
+            done |= (np.einsum("ij,ij->i", ep, ep) < tol_p ** 2) & (ang < tol_r)
+            if done.any():
+                left = min(left, patience)
+            if done.all() or left <= 0:
+                break
+            left -= 1
+            v = np.stack([Re[:, 2, 1] - Re[:, 1, 2], Re[:, 0, 2] - Re[:, 2, 0], Re[:, 1, 0] - Re[:, 0, 1]], axis=1)
+            sn = np.sin(ang)
+            er = v * np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
+            for b in np.nonzero(ang > np.pi - 1e-3)[0]:  # axis of a half-turn from the symmetric part
+                er[b] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
+            J = np.empty((len(q), 6, 7))
+            J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, p[:, None, :] - P)  # z_i x (p - p_i)
+            J[:, 3:] = np.transpose(Z, (0, 2, 1))
+            Jt = np.transpose(J, (0, 2, 1))
+            x = np.linalg.solve(J @ Jt + damp, np.concatenate([ep, er], axis=1)[..., None])
+            dq = (Jt @ x)[..., 0]
+            m = np.abs(dq).max(axis=1, keepdims=True)
+            dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))
+            dq[done] = 0.0
+            q = np.clip(q + dq, self.lower, self.upper)
+        return q[done]
+
+
+@functools.lru_cache(maxsize=None)
+def _arm_chain(arm: str) -> "_ArmChain":
+    """The (immutable) IK solver of one arm, built once per process."""
+    cfg = robot_config()
+    names = cfg["arm_joint_order"][arm]
+    text = _urdf_text()
+    limits = {j.get("name"): j.find("limit") for j in ET.fromstring(text).findall("joint")}
+    lower = np.array([float(limits[n].get("lower")) for n in names])
+    upper = np.array([float(limits[n].get("upper")) for n in names])
+    return _ArmChain(text, names, cfg["links"]["tip"][arm], lower, upper)
+
+
+# --------------------------------------------------------------------------------- robot
+
+
+class PybulletRobot(Robot):
+    """Kinematics and collision queries, answered in the backend's query world.
+
+    Configurations are ``(14,)``: left arm then right arm, each in ``arm_joint_order``.
+    Every query leaves the physics world untouched.
+    """
+
+    def __init__(self, backend: "PybulletBackend"):
+        self._backend = backend
+        self._w: _World = backend._kin
+        w = self._w
+        self._lower = np.array([w.limits[j][0] for j in w.all_arm_joints], float)
+        self._upper = np.array([w.limits[j][1] for j in w.all_arm_joints], float)
+        home = robot_config()["home_configuration"]
+        self._home = np.array([*home["left"], *home["right"]], float)
+        self._chains = {arm: _arm_chain(arm) for arm in ARM_NAMES}
+        self._object_override: np.ndarray | None = None
+        self._object_synced: tuple | None = None
+        self._current_arm: dict[str, np.ndarray | None] = {arm: None for arm in ARM_NAMES}
+
+    # ------------------------------------------------------------------ basics
+
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._lower.copy(), self._upper.copy()
+
+    def home(self) -> np.ndarray:
+        return self._home.copy()
+
+    def _set_arm(self, arm: str, q7: np.ndarray) -> None:
+        q7 = np.asarray(q7, float)
+        cur = self._current_arm[arm]
+        if cur is not None and np.array_equal(cur, q7):
+            return
+        self._w.set_joints(self._w.arm_joints[arm], q7.tolist())
+        self._current_arm[arm] = q7.copy()
+
+    def _set_q(self, q: np.ndarray) -> None:
+        q = np.asarray(q, float)
+        if q.shape != (14,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"a configuration has 14 finite joint values (left 7, right 7), got {q!r}")
+        self._set_arm("left", q[:7])
+        self._set_arm("right", q[7:])
+
+    def fk(self, arm: str, q_arm: np.ndarray) -> np.ndarray:
+        """World pose (4x4) of ``yumi_tip_<arm>`` at the arm's joint values (palm joint at 0)."""
+        self._check_arm(arm)
+        self._set_arm(arm, np.asarray(q_arm, float).reshape(7))
+        return self._w.link_pose(self._w.tip_link[arm])
+
+    def jacobian(self, arm: str, q_arm: np.ndarray) -> np.ndarray:
+        """Geometric Jacobian (6, 7) of the tip at ``q_arm``: world frame, linear rows first."""
+        self._check_arm(arm)
+        return self._chains[arm].jacobian(np.asarray(q_arm, float).reshape(1, 7))[1][0]
+
+    def compliance_travel(self, arm: str) -> float:
+        """How far (m) the palm gives way along its normal before it is rigid: the summed
+        travel of its palm and gel compliance joints."""
+        self._check_arm(arm)
+        w = self._backend._phys
+        return float(sum(w.limits[j][1] - w.limits[j][0] for j in w.compliance_joints[arm]))
+
+    def link_pose(self, link: str, q: np.ndarray) -> np.ndarray:
+        """World pose of any URDF link (e.g. ``yumi_link_7_r``) at the configuration ``q`` (14,)."""
+        self._set_q(q)
+        return self._w.link_pose(self._w.link_index[link])
+
+    # ------------------------------------------------------------------ IK
+
+    def ik(self, arm: str, T_tip: np.ndarray, seed: np.ndarray | None = None, *, restarts: int = 8,
+           avoid_collisions: bool = False, q_other: np.ndarray | None = None,
+           allow: Sequence[tuple[str, str]] = (), check_object: bool = True) -> np.ndarray | None:
+        """Joint values (7,) putting ``yumi_tip_<arm>`` at ``T_tip``, or ``None``.
+
+        Damped least squares (:class:`_ArmChain`) from ``seed`` (default: home), so that
+        consecutive cartesian waypoints seeded with the previous solution give continuous
+        joint paths. If that does not converge, ``restarts`` library seeds nearest to the
+        target (plus home) are solved together and the converged solution closest to the
+        seed wins (``restarts=0``: only the seed). Solutions are within the joint limits
+        and verified by pybullet FK to 2 mm / 2 deg; anything else gives ``None``.
+
+        With ``avoid_collisions`` only solutions for which :meth:`in_collision` (the other
+        arm at ``q_other``, default home; ``allow``, ``check_object``) reports nothing are
+        returned; otherwise collisions are not checked.
+        """
+        self._check_arm(arm)
+        T_tip = np.asarray(T_tip, float)
+        if T_tip.shape != (4, 4) or not np.all(np.isfinite(T_tip)):
+            raise ValueError("ik: T_tip must be a finite 4x4 transform")
+        sl = self.arm_slice(arm)
+        chain = self._chains[arm]
+        ref = self._home[sl] if seed is None else np.clip(np.asarray(seed, float).reshape(7), self._lower[sl],
+                                                            self._upper[sl])
+        if avoid_collisions:
+            full = self._home.copy()
+            if q_other is not None:
+                other = slice(7, 14) if arm == "left" else slice(0, 7)
+                full[other] = np.asarray(q_other, float).reshape(7)
+        if seed is None and restarts > 0:  # home and the two library seeds nearest to the target
+            near = chain.nearest_seeds(T_tip, restarts + 2)
+            stages = [(np.vstack([ref, near[:2]]), 25), (near[2:], 60)]
+        else:
+            stages = [(ref[None], 25)]
+            if restarts > 0:
+                stages.append((np.vstack([chain.nearest_seeds(T_tip, restarts), self._home[sl][None]]), 60))
+        for seeds, iters in stages:
+            sols = chain.solve(T_tip, seeds, iters)
+            for q in sols[np.argsort(np.abs(sols - ref).sum(axis=1), kind="stable")]:
+                if not self._verify(arm, q, T_tip):
+                    continue
+                if avoid_collisions:
+                    full[sl] = q
+                    if self.in_collision(full, allow, check_object):
+                        continue
+                return q
+        return None
+
+    def _verify(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
+        cm, deg = pose_error(self.fk(arm, q7), T_tip)
+        return cm <= IK_TOL_M * 100 and deg <= IK_TOL_DEG
+
+    # ------------------------------------------------------------------ collisions
+
+    @contextmanager
+    def object_at(self, T: np.ndarray) -> Iterator[None]:
+        """Within the block, collision queries see the object at world pose ``T`` (e.g. a
+        predicted pose after a skill) instead of its simulated pose."""
+        prev = self._object_override
+        self._object_override = np.asarray(T, float).copy()
+        try:
+            yield
+        finally:
+            self._object_override = prev
+
+    def _sync_object(self) -> None:
+        if self._object_override is not None:
+            key = ("override", self._object_override.tobytes())
+        else:
+            key = self._backend._phys.object_state()
+        if key != self._object_synced:
+            T = self._object_override if self._object_override is not None else self._backend._phys.object_pose()
+            self._w.set_object_pose(T)
+            self._object_synced = key
+
+    @staticmethod
+    def _allowed(allow: Sequence[tuple[str, str]]) -> frozenset:
+        return frozenset(frozenset(p) for p in allow)
+
+    def _contacts(self, allowed: frozenset, check_object: bool, first_only: bool) -> list[tuple[str, str]]:
+        w = self._w
+        pb.performCollisionDetection(physicsClientId=w.cid)
+        found: list[tuple[str, str]] = []
+        name_of = w.name_of
+        for cp in pb.getContactPoints(bodyA=w.robot, physicsClientId=w.cid):
+            if cp[8] >= -COLLISION_TOLERANCE:
+                continue
+            a = name_of.get((cp[1], cp[3]))
+            b = name_of.get((cp[2], cp[4]))
+            if a is None or b is None:
+                continue
+            if not (a.startswith(("arm_", "palm_")) or b.startswith(("arm_", "palm_"))):
+                continue  # not a robot collision (object on the table, body vs surfaces)
+            if not check_object and (a == "object" or b == "object"):
+                continue
+            pair = frozenset((a, b))
+            if pair in allowed:
+                continue
+            found.append(tuple(sorted((a, b))))
+            if first_only:
+                break
+        return found
+
+    def in_collision(self, q: np.ndarray, allow: Sequence[tuple[str, str]] = (),
+                     check_object: bool = True) -> CollisionReport:
+        """Collisions at ``q`` (14,): arms and palms against the table, surfaces, object,
+        robot body and each other. ``allow`` lists unordered name pairs that may touch."""
+        self._sync_object()
+        self._set_q(q)
+        pairs = self._contacts(self._allowed(allow), check_object, first_only=False)
+        pairs = sorted(set(pairs))
+        return CollisionReport(bool(pairs), pairs)
+
+    def _collides(self, q: np.ndarray, allowed: frozenset, check_object: bool) -> list[tuple[str, str]]:
+        self._set_q(q)
+        return self._contacts(allowed, check_object, first_only=True)
+
+    def path_in_collision(self, path: np.ndarray, allow: Sequence[tuple[str, str]] = (),
+                          check_object: bool = True, max_step: float = 0.05) -> CollisionReport:
+        """Check ``path`` (T, 14) at waypoints interpolated at most ``max_step`` rad apart
+        per joint; reports the pairs at the first colliding configuration."""
+        path = np.atleast_2d(np.asarray(path, float))
+        if path.ndim != 2 or path.shape[1] != 14 or not np.all(np.isfinite(path)):
+            raise ValueError(f"a joint path has shape (T, 14) and finite values, got shape {path.shape}")
+        self._sync_object()
+        allowed = self._allowed(allow)
+        for q in interpolate_path(path, max_step):
+            pairs = self._collides(q, allowed, check_object)
+            if pairs:
+                return self.in_collision(q, allow, check_object)
+        return CollisionReport(False, [])
+
+    def plan_transit(self, arm: str, q_start: np.ndarray, q_goal: np.ndarray, timeout: float = 2.0,
+                     check_object: bool = True, *, allow: Sequence[tuple[str, str]] = (),
+                     seed: int | None = None, simplify: bool = True) -> np.ndarray | None:
+        """Collision-free path (T, 14) moving only ``arm`` from ``q_start`` to ``q_goal``.
+
+        The other arm stays at its values in ``q_start`` (``q_goal``'s must match them).
+        Tries the straight joint-space line first, then OMPL RRTConnect + simplification
+        seeded from the backend's planning generator (``reset(seed)``) unless ``seed`` is
+        given. The result passes :meth:`path_in_collision` at 0.05 rad; ``None`` if the
+        endpoints collide or nothing is found within ``timeout`` seconds.
+        """
+        self._check_arm(arm)
+        q_start = np.asarray(q_start, float).reshape(14)
+        q_goal = np.asarray(q_goal, float).reshape(14)
+        sl = self.arm_slice(arm)
+        other = slice(7, 14) if arm == "left" else slice(0, 7)
+        if not np.allclose(q_start[other], q_goal[other], atol=1e-9):
+            raise ValueError(f"plan_transit({arm!r}): the other arm must not move between q_start and q_goal")
+        self._sync_object()
+        allowed = self._allowed(allow)
+        base = q_start.copy()
+        if not self.path_in_collision(np.stack([q_start, q_goal]), allow, check_object):
+            return np.stack([q_start, q_goal])
+
+        def valid(q7: np.ndarray) -> bool:
+            base[sl] = q7
+            return not self._collides(base, allowed, check_object)
+
+        if seed is None:
+            seed = int(self._backend._plan_rng.integers(0, 2**31 - 1))
+        sub = plan_joint_path(valid, q_start[sl], q_goal[sl], self._lower[sl], self._upper[sl],
+                              timeout=timeout, seed=seed, simplify=simplify)
+        if sub is None:
+            return None
+        path = np.repeat(q_start[None], len(sub), axis=0)
+        path[:, sl] = sub
+        if self.path_in_collision(path, allow, check_object):
+            return None
+        return path
+
+    @staticmethod
+    def _check_arm(arm: str) -> None:
+        if arm not in ARM_NAMES:
+            raise ValueError(f"unknown arm {arm!r}; arms are 'left' and 'right'")
+
+
+# ------------------------------------------------------------------------------- backend
+
+
+@dataclass
+class _Snapshot:
+    """A saved physics state (pybullet state id) and the joint targets held at the time."""
+
+    state_id: int
+    targets: np.ndarray
+    owner: int  # id() of the backend that made it
+    world: int  # serial of its physics world
+
+
+class PybulletBackend(Backend):
+    """pybullet physics, cameras and robot queries for one task (see the module notes).
+
+    Settings (``task.backend_settings``): ``gui`` (open the pybullet GUI for the physics
+    world) and ``time_step`` (physics step in seconds, default 1/240).
+    """
+
+    name = "pybullet"
+
+    def __init__(self, gui: bool = False, time_step: float = 1.0 / 240.0, **unknown: Any):
+        if unknown:
+            raise RpoError("backend_settings: unknown settings for the pybullet backend",
+                           [f"backend_settings.{k}: unknown setting (known: gui, time_step)" for k in sorted(unknown)])
+        if pb is None:
+            raise BackendUnavailable("the pybullet backend needs the 'pybullet' package (pip install pybullet)")
+        if not (isinstance(time_step, (int, float)) and 1e-4 <= float(time_step) <= 0.05):
+            raise RpoError("backend_settings.time_step: expected a number of seconds in [0.0001, 0.05]")
+        self.gui = bool(gui)
+        self.time_step = float(time_step)
+        self._task = None
+        self._phys: _World | None = None
+        self._kin: _World | None = None
+        self._robot: PybulletRobot | None = None
+        self._start: _Snapshot | None = None
+        self._targets = np.zeros(14)
+        self._obs_rng = np.random.default_rng(0)
+        self._plan_rng = np.random.default_rng(0)
+        cfg = robot_config()
+        self._arm_force = float(cfg["arm_control"]["max_force"])
+        self._arm_kp = float(cfg["arm_control"]["position_gain"])
+        self._arm_kd = float(cfg["arm_control"]["velocity_gain"])
+        comp = cfg["compliance"]
+        self._comp_gains = [float(g) for g in comp["position_gains"]]
+        self._comp_force = float(comp["max_force_N"])
+        self._finalizer = weakref.finalize(self, PybulletBackend._release, [])
+
+    # ------------------------------------------------------------------ scene
+
+    def build_scene(self, task: Any) -> None:
+        """Create the robot (home), the task's surfaces and object, let the object settle,
+        and remember that state as the scene's start (:meth:`reset`)."""
+        self._close_worlds()
+        self._task = task
+        # The robot descriptions and the object's decomposition are files only while
+        # pybullet loads them.
+        with tempfile.TemporaryDirectory(prefix="rpo_pybullet_") as tmpdir:
+            tmp = Path(tmpdir)
+            object_file = self._decompose(task, tmp)
+            self._phys = _World(task, kinematic=False, gui=self.gui, time_step=self.time_step, tmpdir=tmp,
+                                object_file=object_file)
+            self._kin = _World(task, kinematic=True, gui=False, time_step=self.time_step, tmpdir=tmp,
+                               object_file=object_file)
+        self._finalizer.detach()
+        self._finalizer = weakref.finalize(self, PybulletBackend._release,
+                                           [(w.cid, w.serial) for w in (self._phys, self._kin)])
+        self._robot = PybulletRobot(self)
+        self._init_motors()
+        self.set_robot_configuration(self._robot.home())
+        self._settle()
+        self._start = self.snapshot()
+        self.reset(task.planner.seed)
+
+    @staticmethod
+    def _decompose(task: Any, tmp: Path) -> Path | None:
+        """Convex decomposition of a ``collision: decomposed`` mesh (VHACD), as an .obj of parts."""
+        shape = task.object.shape
+        if not (isinstance(shape, MeshShape) and shape.collision == "decomposed"):
+            return None
+        src, out = tmp / "object.obj", tmp / "object_vhacd.obj"
+        task.object.mesh.export(str(src))
+        try:
+            with _quiet_stdout():
+                pb.vhacd(str(src), str(out), str(tmp / "vhacd.log"), resolution=100000, maxNumVerticesPerCH=64)
+        except Exception as exc:  # pybullet raises its own error type for VHACD failures
+            warnings.warn(f"convex decomposition of {shape.file} failed ({exc}); using its convex hull")
+            return None
+        if not out.is_file() or out.stat().st_size == 0:
+            warnings.warn(f"convex decomposition of {shape.file} produced nothing; using its convex hull")
+            return None
+        return out
+
+    def _init_motors(self) -> None:
+        w = self._phys
+        c, r = w.cid, w.robot
+        # Default velocity motors off everywhere, then the compliance springs.
+        for j in w.movable:
+            pb.setJointMotorControl2(r, j, pb.VELOCITY_CONTROL, targetVelocity=0, force=0, physicsClientId=c)
+        for arm in ARM_NAMES:
+            for j, gain in zip(w.compliance_joints[arm], self._comp_gains):
+                pb.setJointMotorControl2(r, j, pb.POSITION_CONTROL, targetPosition=0.0, targetVelocity=0.0,
+                                         positionGain=gain, velocityGain=1.0, force=self._comp_force,
+                                         physicsClientId=c)
+
+    def _command(self, q: Sequence[float], qd: Sequence[float] | None = None) -> None:
+        w = self._phys
+        n = len(w.all_arm_joints)
+        pb.setJointMotorControlArray(
+            w.robot, w.all_arm_joints, pb.POSITION_CONTROL, targetPositions=list(q),
+            targetVelocities=list(qd) if qd is not None else [0.0] * n, forces=[self._arm_force] * n,
+            positionGains=[self._arm_kp] * n, velocityGains=[self._arm_kd] * n, physicsClientId=w.cid)
+
+    def _settle(self) -> None:
+        w = self._phys
+        steps_min = int(round(SETTLE_MIN_S / self.time_step))
+        steps_max = int(round(SETTLE_LIMIT_S / self.time_step))
+        for k in range(steps_max):
+            pb.stepSimulation(physicsClientId=w.cid)
+            if k >= steps_min:
+                lin, ang = pb.getBaseVelocity(w.object, physicsClientId=w.cid)
+                if np.linalg.norm(lin) < SETTLE_LIN and np.linalg.norm(ang) < SETTLE_ANG:
+                    break
+
+    def _require(self) -> _World:
+        if self._phys is None:
+            raise RpoError("pybullet backend: build_scene(task) must be called first")
+        return self._phys
+
+    def reset(self, seed: int | None = None) -> None:
+        """Back to the scene's start state; ``seed`` (default: the task's planner seed)
+        re-seeds the camera noise, downsampling and transit-planning generators."""
+        self._require()
+        self.restore(self._start)
+        seed = int(self._task.planner.seed if seed is None else seed)
+        self._obs_rng = np.random.default_rng([seed, 0])
+        self._plan_rng = np.random.default_rng([seed, 1])
+
+    @property
+    def robot(self) -> PybulletRobot:
+        self._require()
+        return self._robot
+
+    def surfaces(self) -> dict[str, Any]:
+        self._require()
+        return {s.name: s for s in self._task.surfaces}
+
+    # ------------------------------------------------------------------ state
+
+    def object_pose(self) -> np.ndarray:
+        return self._require().object_pose()
+
+    def set_object_pose(self, T: np.ndarray) -> None:
+        """Teleport the object (scene setup and tests only; skills move it by contact)."""
+        self._require().set_object_pose(T)
+
+    def robot_configuration(self) -> np.ndarray:
+        w = self._require()
+        return w.get_joints(w.all_arm_joints)
+
+    def set_robot_configuration(self, q: np.ndarray) -> None:
+        """Teleport the arms to ``q`` (14,) at rest, palms relaxed, and hold ``q``."""
+        w = self._require()
+        q = np.asarray(q, float).reshape(14)
+        w.set_joints(w.all_arm_joints, q.tolist())
+        for arm in ARM_NAMES:
+            w.set_joints(w.compliance_joints[arm], [0.0] * len(w.compliance_joints[arm]))
+        self._targets = q.copy()
+        self._command(q)
+
+    def snapshot(self) -> _Snapshot:
+        """The full physics state (pybullet saveState) plus the joint targets being held."""
+        w = self._require()
+        sid = pb.saveState(physicsClientId=w.cid)
+        snap = _Snapshot(sid, self._targets.copy(), id(self), w.serial)
+        weakref.finalize(snap, PybulletBackend._remove_state, w.cid, w.serial, sid)
+        return snap
+
+    def restore(self, snapshot: _Snapshot) -> None:
+        w = self._require()
+        if not isinstance(snapshot, _Snapshot) or snapshot.owner != id(self) or snapshot.world != w.serial:
+            raise ValueError("restore() needs a snapshot taken by this backend since its last build_scene()")
+        pb.restoreState(snapshot.state_id, physicsClientId=w.cid)
+        self._targets = snapshot.targets.copy()
+        self._command(self._targets)
+
+    @staticmethod
+    def _remove_state(cid: int, serial: int, sid: int) -> None:
+        if _LIVE_WORLDS.get(cid) == serial:
+            try:
+                pb.removeState(sid, physicsClientId=cid)
+            except Exception:  # interpreter shutdown: pybullet may be half torn down
+                pass
+
+    # ------------------------------------------------------------------ physics
+
+    def step(self, seconds: float) -> None:
+        """Simulate ``seconds`` holding the current joint targets."""
+        w = self._require()
+        for _ in range(int(round(max(0.0, seconds) / self.time_step))):
+            pb.stepSimulation(physicsClientId=w.cid)
+
+    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
+        """Track ``trajectory`` under position control at the physics rate.
+
+        Waypoints are interpolated linearly (targets and feed-forward velocities at every
+        physics step); a trajectory that does not start at the current configuration is
+        preceded by a straight approach at ``APPROACH_SPEED``. After the last waypoint the
+        target is held until the joints are within ``SETTLE_TOL`` (at most
+        ``SETTLE_MAX_S``). The object moves only through contact. ``ok`` is false when the
+        arms end more than ``TRACK_TOL`` rad off the final waypoint.
+        """
+        w = self._require()
+        q = np.asarray(trajectory.q, float)
+        if q.ndim != 2 or q.shape[1] != 14 or len(q) == 0 or not np.all(np.isfinite(q)):
+            raise ValueError(f"a JointTrajectory needs finite q of shape (T, 14), got {q.shape}")
+        dt = float(trajectory.dt)
+        if not dt > 0:
+            raise ValueError("JointTrajectory.dt must be positive")
+        before = self.object_pose()
+        q_now = self.robot_configuration()
+        times = np.arange(len(q)) * dt
+        gap = float(np.max(np.abs(q[0] - q_now)))
+        if gap > 1e-3:
+            lead = gap / APPROACH_SPEED
+            q = np.vstack([q_now, q])
+            times = np.concatenate([[0.0], times + lead])
+        total = float(times[-1])
+        n = max(1, int(math.ceil(total / self.time_step - 1e-9)))
+        ts = np.minimum(np.arange(1, n + 1) * self.time_step, total)
+        targets = np.stack([np.interp(ts, times, q[:, k]) for k in range(14)], axis=1) if len(q) > 1 \
+            else np.repeat(q[-1:], n, axis=0)
+        if len(q) > 1:
+            seg = np.clip(np.searchsorted(times, ts, side="left") - 1, 0, len(q) - 2)
+            vel = (q[seg + 1] - q[seg]) / np.maximum(np.diff(times)[seg], 1e-12)[:, None]
+        else:
+            vel = np.zeros_like(targets)
+        c = w.cid
+        for k in range(n):
+            self._command(targets[k], vel[k])
+            pb.stepSimulation(physicsClientId=c)
+        self._targets = q[-1].copy()
+        self._command(self._targets)
+        err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
+        err_end_of_motion = err
+        for _ in range(int(round(SETTLE_MAX_S / self.time_step))):
+            if err < SETTLE_TOL:
+                break
+            pb.stepSimulation(physicsClientId=c)
+            err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
+        after = self.object_pose()
+        ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))
+        achieved = after @ invert(before)
+        cm, deg = pose_error(before, after)
+        return ExecutionResult(
+            ok=ok, object_pose_before=before, object_pose_after=after, achieved_T_o=achieved,
+            reason="" if ok else f"the arms ended {err:.3f} rad from the final waypoint",
+            info={"final_joint_error": err, "joint_error_at_end_of_motion": err_end_of_motion,
+                  "duration_s": n * self.time_step, "object_moved_cm": cm, "object_rotated_deg": deg,
+                  "label": trajectory.label})
+
+    def contacts(self, a: str, b: str) -> int:
+        """Contact points (touching or penetrating) between entities ``a`` and ``b`` after
+        the last physics step; names as in :meth:`PybulletRobot.in_collision`."""
+        w = self._require()
+        for n in (a, b):
+            if n not in w.entities:
+                raise RpoError(f"unknown body name {n!r}; names: {', '.join(sorted(w.entities))}")
+        bodies_a = {body for body, _ in w.entities[a].parts}
+        bodies_b = {body for body, _ in w.entities[b].parts}
+        count = 0
+        for ba in bodies_a:
+            for bb in bodies_b:
+                for cp in pb.getContactPoints(bodyA=ba, bodyB=bb, physicsClientId=w.cid):
+                    if cp[8] > 1e-3:
+                        continue
+                    na, nb = w.name_of.get((cp[1], cp[3])), w.name_of.get((cp[2], cp[4]))
+                    if {na, nb} == {a, b} or (a == b and na == nb == a):
+                        count += 1
+        return count
+
+    # ------------------------------------------------------------------ cameras
+
+    def _render(self, cam, seg: bool = True):
+        w = self._require()
+        flags = pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if seg else pb.ER_NO_SEGMENTATION_MASK
+        _, _, rgb, depth, labels = pb.getCameraImage(
+            cam.width, cam.height, cam.gl_view, cam.gl_projection, renderer=pb.ER_TINY_RENDERER, flags=flags,
+            lightDirection=[0.4, 0.2, 1.0], shadow=0, physicsClientId=w.cid)
+        return rgb, depth, labels
+
+    def observe(self) -> Observation:
+        """Render the four cameras (task perception size and fov) and fuse the segmented
+        object and surface clouds (see :func:`rpo_framework.perception.make_observation`)."""
+        w = self._require()
+        per = self._task.perception
+        frames = []
+        for cam in default_cameras(per.width, per.height, per.fov_deg):
+            _, depth, labels = self._render(cam)
+            depth = np.asarray(depth, np.float64).reshape(cam.height, cam.width)
+            labels = np.asarray(labels, np.int64).reshape(cam.height, cam.width)
+            frames.append(CameraFrame(cam, cam.depth_from_buffer(depth), labels, TINY_PIXEL_OFFSET))
+        surface_labels: dict[str, list[int]] = {}
+        for s in self._task.surfaces:
+            if s.kind == "table":
+                surface_labels[s.name] = [w.robot + ((w.table_link + 1) << 24)]
+            else:
+                surface_labels[s.name] = [w.surface_bodies[s.name][0]]
+        return make_observation(frames, [w.object], surface_labels, per.n_points, self._obs_rng, per.noise)
+
+    def render(self, width: int = 640, height: int = 480) -> np.ndarray | None:
+        """RGB picture (H, W, 3) uint8 from the overview camera."""
+        cam = report_camera().resized(width, height)
+        rgb, _, _ = self._render(cam, seg=False)
+        return np.asarray(rgb, np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    # ------------------------------------------------------------------ teardown
+
+    def _close_worlds(self) -> None:
+        for world in (self._phys, self._kin):
+            if world is not None:
+                world.close()
+        self._phys = self._kin = self._robot = self._start = None
+
+    def close(self) -> None:
+        """Disconnect both pybullet clients (the backend can build a scene again)."""
+        self._close_worlds()
+        self._finalizer.detach()
+
+    @staticmethod
+    def _release(worlds: list[tuple[int, int]]) -> None:
+        for cid, serial in worlds:
+            _close_world(cid, serial)
