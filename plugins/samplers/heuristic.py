@@ -6,6 +6,8 @@ Uniform Sampler Heuristics"), working on any segmented cloud.
   push contact is a point on a side face (normal near horizontal), the palm facing it with
   its front pointing down. The subgoal is a random SE(2) move about the cloud's centroid
   that keeps the object on its surface (a push moves the object away from the palm).
+* two-palm skills with planar subgoals (e.g. a lift-and-turn): antipodal contacts as
+  below on the faces that are neither down nor up, and a random SE(2) move.
 * grasp-reorient / pick-place: normals and planes are estimated *once per observed object*
   and moved with the cloud (``CloudState.T_from_root``) during planning. A plane is sampled
   and ``T_o`` solved by registering it onto the target surface's cloud with ICP, starting
@@ -123,7 +125,7 @@ class HeuristicSampler(Sampler):
 
     def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
         out: list[SkillParams] = []
-        if getattr(skill, "subgoal_space", "SE3") == "SE2":
+        if getattr(skill, "subgoal_space", "SE3") == "SE2" and len(skill.arms) == 1:
             for _ in range(n):
                 p = self._planar(cloud, skill, context)
                 if p is not None:
@@ -167,23 +169,31 @@ class HeuristicSampler(Sampler):
         else:
             R = _frame(nrm, _in_plane_direction(nrm, rng, 10.0))
         T_pc = make_transform(R, p)
-        # planar subgoal about the centroid
-        c = pts.mean(0)
         surf = self._surface(ctx, ctx.target_surface or cloud.surface)
+        push_dir = None if pull else -nrm[:2] / max(np.linalg.norm(nrm[:2]), 1e-9)
+        T_o = self._planar_move(pts.mean(0), surf, ctx, push_dir)
+        if T_o is None:
+            return None
+        return SkillParams(T_o=T_o, T_pc={arm: T_pc}, target_surface=surf.name)
+
+    def _planar_move(self, c: np.ndarray, surf, ctx: SampleContext, push_dir: np.ndarray | None) -> np.ndarray | None:
+        """A random SE(2) move about the centroid ``c`` that keeps it on ``surf``; with a
+        ``push_dir`` the move goes that way (a palm can push, not pull, an object)."""
+        s, rng = self.settings, ctx.rng
         for _ in range(20):
             th = np.radians(rng.uniform(-s["max_rotation_deg"], s["max_rotation_deg"]))
-            if pull:
+            if push_dir is None:
                 d = rng.uniform(-s["max_translation"], s["max_translation"], 2)
             else:
-                push_dir = -nrm[:2] / max(np.linalg.norm(nrm[:2]), 1e-9)
-                d = push_dir * rng.uniform(0.02, s["max_translation"]) + np.array([-push_dir[1], push_dir[0]]) * rng.uniform(-0.03, 0.03)
+                side = np.array([-push_dir[1], push_dir[0]])
+                d = push_dir * rng.uniform(0.02, s["max_translation"]) + side * rng.uniform(-0.03, 0.03)
                 th *= 0.3
             if surf.contains_xy(c[:2] + d, margin=s["edge_margin"]):
                 break
         else:
             return None
-        T_o = make_transform(p=[c[0] + d[0], c[1] + d[1], 0.0]) @ make_transform(rotation_about([0, 0, 1], th)) @ make_transform(p=[-c[0], -c[1], 0.0])
-        return SkillParams(T_o=T_o, T_pc={arm: T_pc}, target_surface=surf.name)
+        return (make_transform(p=[c[0] + d[0], c[1] + d[1], 0.0]) @ make_transform(rotation_about([0, 0, 1], th))
+                @ make_transform(p=[-c[0], -c[1], 0.0]))
 
     def _reorient(self, cloud: CloudState, model: _ObjectModel, skill: Skill, ctx: SampleContext) -> SkillParams | None:
         s, rng = self.settings, ctx.rng
@@ -198,6 +208,12 @@ class HeuristicSampler(Sampler):
             T_o = ctx.fixed_subgoal
             down = transform_vectors(T_o, np.array([pl.normal for pl in planes]))
             k = int(np.argmin(down[:, 2]))
+        elif getattr(skill, "subgoal_space", "SE3") == "SE2":
+            # two palms, planar subgoal: the face that is down stays down
+            k = int(np.argmin([pl.normal[2] for pl in planes]))
+            T_o = self._planar_move(pts.mean(0), surf, ctx, push_dir=None)
+            if T_o is None:
+                return None
         else:
             if skill.name == "pick_place" and cloud.surface != surf_name:
                 # keep the face that is down now, move it onto another surface

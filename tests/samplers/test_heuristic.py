@@ -101,3 +101,14 @@ def test_unknown_setting_is_an_error():
 
     with pytest.raises(RpoError, match="unknown settings"):
         HeuristicSampler(max_translaton=1)
+
+
+def test_two_palm_planar_skill_gets_antipodal_side_contacts_and_planar_subgoal():
+    pts = box_cloud()
+    out = HeuristicSampler().sample(state(pts), FakeSkill("lift_turn", ("left", "right"), "SE2"), ctx(5), 6)
+    assert out
+    for p in out:
+        L, R = p.T_pc["left"], p.T_pc["right"]
+        assert L[:3, 1] @ R[:3, 1] < -0.95 and abs(L[2, 1]) < 0.2  # side faces, facing each other
+        np.testing.assert_allclose(p.T_o[2, :3], [0, 0, 1], atol=1e-9)
+        assert p.T_o[2, 3] == pytest.approx(0)
