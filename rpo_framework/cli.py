@@ -200,6 +200,27 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
               f"({man['attempts']} attempts) in {out_dir}/")
 
 
+@app.command()
+def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g. pull_right)."),
+          model: str = typer.Option("joint_mask", help="joint_mask | indep_mask | joint_trans | pointnet"),
+          data: Path = typer.Option(..., help="Dataset folder made by rpo datagen."),
+          out_dir: Optional[Path] = typer.Option(None, "--out", help="Models folder (default models/)."),
+          epochs: int = typer.Option(100, help="Maximum epochs (early stopping on validation loss)."),
+          batch_size: int = typer.Option(64, help="Batch size."),
+          lr: float = typer.Option(1e-3, help="Adam learning rate."),
+          patience: int = typer.Option(10, help="Epochs without validation improvement before stopping."),
+          val_fraction: float = typer.Option(0.1, help="Fraction of objects held out for validation."),
+          seed: int = typer.Option(0, help="Seed of the split, initialisation and batches."),
+          resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint in --out.")) -> None:
+    """Train a learned sampler (GAT-CVAE or PointNet++-CVAE) on data from rpo datagen."""
+    from .learning.cli import train_command
+
+    res = train_command(skill=skill, model=model, data=data, out=out_dir, epochs=epochs, batch_size=batch_size,
+                        resume=resume, seed=seed, lr=lr, val_fraction=val_fraction, patience=patience)
+    out.print(f"trained {model} for {skill}: {res.epochs_run} epochs, best validation loss {res.best_loss:.4f} "
+              f"(epoch {res.best_epoch}){' — stopped early' if res.stopped_early else ''}; checkpoints in {res.out_dir}/")
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         app(args=argv, standalone_mode=False)

@@ -1,0 +1,340 @@
+"""The learned samplers ``gat_cvae`` and ``pointnet_cvae``: the paper's CVAE skill samplers
+(:mod:`rpo_framework.learning.models`), one trained model per skill.
+
+A call ``sample(cloud, skill, context, n)`` decodes ``n`` latents
+``z ~ N(0, I)`` (a torch generator seeded from ``context.rng``) in one batched forward
+pass on the cloud's ``points_ds`` (re-drawn from ``points`` when its size differs from
+the model's), then:
+
+* **contacts** -- the GAT models predict one contact pose per point; each proposal uses
+  a randomly chosen one (paper, "CVAE Inference"; ``contact: mean`` averages them
+  instead). Positions are predicted relative to the cloud's centroid and mapped back to
+  the world frame.
+* **pull / push** (``skill.subgoal_space == "SE2"``) -- the predicted subgoal, a motion
+  about the centroid, projected to SE(2) with :func:`~rpo_framework.geometry.project_se2`.
+* **grasp-reorient / pick-place** (SE(3)) with a mask model -- the predicted mask is
+  thresholded and the masked points are registered with ICP onto the cloud of the target
+  surface (``context.surface_points[context.target_surface or cloud.surface]``, cropped
+  around the predicted position), so any surface works (table or shelf). ICP starts from
+  the predicted planar position with each initial rotation of ``icp_inits``: the paper's
+  forward pi/2 pitch (about the world y axis through the centroid: the top tips towards
+  +x), the predicted rotation, and the rotation turning the masked points' plane normal
+  down; the result whose cloud penetrates the surface least and whose masked points lie
+  closest to it is kept. A single plane cannot fix in-plane sliding, so the subgoal keeps
+  the *predicted planar translation* and takes rotation and height from ICP. Without a
+  surface cloud the subgoal is placed analytically on the surface's top face.
+* ``joint_trans`` models on SE(3) skills use the predicted transform directly (the
+  paper's ablation).
+* On the final step (``context.fixed_subgoal`` set) only the contacts are used; the
+  subgoal is the fixed one.
+
+Settings (all optional):
+
+``variant``
+    ``joint_mask`` (default), ``indep_mask`` or ``joint_trans`` (``gat_cvae`` only;
+    ``pointnet_cvae`` always loads ``pointnet``).
+``checkpoints``
+    Where the trained models are: a models folder holding run folders
+    ``<variant>/<skill>/`` (default :func:`rpo_framework.learning.default_models_dir`:
+    ``$RPO_MODELS_DIR``, else ``models/`` at the root of the source checkout), or a
+    mapping ``{skill: run folder or model card}`` (skills it does not name are looked up
+    in the default folder). Relative paths are resolved against the working directory.
+    ``rpo train --skill S --model V`` writes to the default run folder of ``S``.
+``mask_threshold`` (0.5), ``min_mask_points`` (6)
+    Points with a predicted probability above the threshold form the mask; when fewer
+    than ``min_mask_points`` do, the most probable ones are used.
+``contact`` (``random``), ``icp_inits`` (``[pitch, predicted, mask_normal]``),
+``icp_max_distance`` (0.02 m), ``icp_crop_radius`` (0.15 m).
+``torch_threads`` (``None``)
+    Intra-op threads for the forward pass (restored afterwards); ``None`` keeps torch's
+    setting. One thread is slower on an idle machine (about 11 ms instead of 4 ms for 15
+    proposals) but does not stall when other processes compete for the cores, where two
+    OpenMP threads can take hundreds of milliseconds.
+
+Torch is imported on first use, so registering the plugin costs nothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from rpo_framework import hookimpl
+from rpo_framework.datagen.format import MASK_THRESHOLD
+from rpo_framework.errors import RpoError
+from rpo_framework.geometry import (centered_features, downsample_uniform, from_pose7, icp, make_transform,
+                                    project_se2, rotation_about, transform_points)
+from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
+from rpo_framework.learning import default_models_dir, default_run_dir
+
+_ICP_INITS = ("pitch", "predicted", "mask_normal")
+_SETTINGS: dict[str, Any] = {
+    "variant": "joint_mask",
+    "checkpoints": None,
+    "mask_threshold": 0.5,
+    "min_mask_points": 6,
+    "contact": "random",
+    "icp_inits": list(_ICP_INITS),
+    "icp_max_distance": 0.02,
+    "icp_crop_radius": 0.15,
+    "torch_threads": None,
+}
+#: Points more than this far below the surface count as penetrating it (ICP scoring).
+_PENETRATION_TOL = 0.005
+
+
+def _translation(p) -> np.ndarray:
+    return make_transform(p=np.asarray(p, float))
+
+
+def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-9:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-6:
+            perp = np.cross(a, [0.0, 1.0, 0.0])
+        return rotation_about(perp, np.pi)
+    return rotation_about(axis, np.arctan2(s, c))
+
+
+def _average_quaternion(q: np.ndarray) -> np.ndarray:
+    """Rotation average of unit quaternions (P, 4): principal eigenvector of sum q q^T."""
+    _, v = np.linalg.eigh(q.T @ q)
+    return v[:, -1]
+
+
+class _CVAESampler(Sampler):
+    """Shared machinery of the learned samplers (model loading, decoding, subgoals)."""
+
+    name: ClassVar[str]
+    variants: ClassVar[tuple[str, ...]]
+
+    def __init__(self, **settings: Any):
+        unknown = set(settings) - set(_SETTINGS)
+        if unknown:
+            raise RpoError(f"{self.name} sampler: unknown settings {sorted(unknown)}; known: {sorted(_SETTINGS)}")
+        merged = {**_SETTINGS, "variant": self.variants[0], **settings}
+        if merged["variant"] not in self.variants:
+            raise RpoError(f"{self.name} sampler: variant must be one of {list(self.variants)}, "
+                           f"got {merged['variant']!r}")
+        if merged["contact"] not in ("random", "mean"):
+            raise RpoError(f"{self.name} sampler: contact must be 'random' or 'mean', got {merged['contact']!r}")
+        inits = list(merged["icp_inits"] or [])
+        if not inits or any(i not in _ICP_INITS for i in inits):
+            raise RpoError(f"{self.name} sampler: icp_inits must be a non-empty list of {list(_ICP_INITS)}")
+        if not 0.0 < float(merged["mask_threshold"]) < 1.0:
+            raise RpoError(f"{self.name} sampler: mask_threshold must be in (0, 1)")
+        if int(merged["min_mask_points"]) < 3:
+            raise RpoError(f"{self.name} sampler: min_mask_points must be at least 3")
+        threads = merged["torch_threads"]
+        if threads is not None and (not isinstance(threads, int) or threads < 1):
+            raise RpoError(f"{self.name} sampler: torch_threads must be a positive integer or null")
+        ck = merged["checkpoints"]
+        if ck is not None and not isinstance(ck, (str, Path, dict)):
+            raise RpoError(f"{self.name} sampler: checkpoints must be a folder or a mapping skill -> path")
+        super().__init__(**merged)
+        self._models: dict[str, tuple[Any, dict[str, Any]]] = {}
+
+    # ------------------------------------------------------------------------- models
+
+    def run_dir(self, skill: str) -> Path:
+        """The checkpoint (run folder or model card) used for ``skill``."""
+        ck = self.settings["checkpoints"]
+        variant = self.settings["variant"]
+        if isinstance(ck, dict):
+            if skill in ck:
+                return Path(ck[skill]).expanduser()
+            return default_run_dir(variant, skill, default_models_dir())
+        return default_run_dir(variant, skill, Path(ck).expanduser() if ck is not None else None)
+
+    def _model(self, skill: Skill):
+        cached = self._models.get(skill.name)
+        if cached is not None:
+            return cached
+        from rpo_framework.learning.checkpoint import load_checkpoint
+
+        variant = self.settings["variant"]
+        path = self.run_dir(skill.name)
+        if path.suffix in (".json", ".pt", ".safetensors"):
+            card, run = path.with_suffix(".json"), path.parent
+        else:
+            card, run = path / "best.json", path
+        if not card.is_file():
+            raise RpoError(
+                f"{self.name} sampler: no trained {variant} model for skill {skill.name!r}: {card} does not exist. "
+                f"Train one with: rpo train --skill {skill.name} --model {variant} --data <dataset folder from "
+                f"'rpo datagen'> --out {run}")
+        model, card_data = load_checkpoint(card, expect_variant=variant, expect_skill=skill.name,
+                                           expect_arms=list(skill.arms))
+        self._models[skill.name] = (model, card_data)
+        return model, card_data
+
+    # ----------------------------------------------------------------------- sampling
+
+    def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
+        if n <= 0:
+            return []
+        import torch
+
+        model, card = self._model(skill)
+        rng = context.rng
+        n_points = int(card.get("n_points") or len(cloud.points_ds))
+        points = np.asarray(cloud.points_ds, float)
+        resampled = points.shape != (n_points, 3)
+        if resampled:
+            points = downsample_uniform(cloud.points, n_points, rng)
+        c = points.mean(axis=0)
+        x_bar = torch.as_tensor(centered_features(points), dtype=torch.float32)
+        generator = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
+        threads, previous = self.settings["torch_threads"], torch.get_num_threads()
+        if threads is not None:
+            torch.set_num_threads(threads)
+        try:
+            out = {k: v.numpy().astype(float) for k, v in model.sample(x_bar, n, generator).items()}
+        finally:
+            if threads is not None:
+                torch.set_num_threads(previous)
+
+        from rpo_framework.learning.data import contact_from_centred, subgoal_from_centred
+
+        arms = list(card["arms"])
+        T_pc_all = out["T_pc"]  # (n, P, A, 7)
+        P = T_pc_all.shape[1]
+        if self.settings["contact"] == "mean" and P > 1:
+            picks = np.full(n, -1)
+            chosen = np.empty((n, len(arms), 7))
+            for i in range(n):
+                for j in range(len(arms)):
+                    chosen[i, j, :3] = T_pc_all[i, :, j, :3].mean(axis=0)
+                    chosen[i, j, 3:] = _average_quaternion(T_pc_all[i, :, j, 3:])
+        else:
+            picks = rng.integers(0, P, size=n)
+            chosen = T_pc_all[np.arange(n), picks]
+        T_pc = contact_from_centred(chosen, c)  # (n, A, 4, 4)
+
+        surface = context.target_surface or cloud.surface or "table"
+        mask_prob = out.get("mask")
+        results: list[SkillParams] = []
+        for i in range(n):
+            info: dict[str, Any] = {"sampler": self.name, "variant": self.settings["variant"],
+                                    "contact_index": int(picks[i])}
+            mask = None
+            if context.fixed_subgoal is not None:
+                T_o = np.asarray(context.fixed_subgoal, float)
+                mask = self._geometric_mask(T_o, points, context, surface)
+            elif getattr(skill, "subgoal_space", "SE3") == "SE2":
+                cxy = np.array([c[0], c[1], 0.0])
+                T_o = _translation(cxy) @ project_se2(from_pose7(out["T_o"][i])) @ _translation(-cxy)
+                if mask_prob is not None:
+                    mask = mask_prob[i] > self.settings["mask_threshold"]
+            elif mask_prob is not None:
+                pred = subgoal_from_centred(out["T_o"][i], c)
+                T_o, mask, reg = self._register_mask(points, c, pred, mask_prob[i], context, surface)
+                info.update(reg)
+            else:
+                T_o = subgoal_from_centred(out["T_o"][i], c)
+            if mask_prob is not None:
+                info["mask_prob"] = mask_prob[i]
+            if resampled:
+                info["mask_points"] = points  # the mask indexes these, not cloud.points_ds
+            results.append(SkillParams(T_o=T_o, T_pc={a: T_pc[i, j] for j, a in enumerate(arms)}, mask=mask,
+                                       target_surface=surface, info=info))
+        return results
+
+    # ----------------------------------------------------------------------- subgoals
+
+    @staticmethod
+    def _surface_height(context: SampleContext, surface: str | None, target: np.ndarray | None) -> float | None:
+        surf = context.surfaces.get(surface) if surface is not None else None
+        if surf is not None and hasattr(surf, "top_z"):
+            return float(surf.top_z)
+        if target is not None and len(target):
+            return float(np.median(target[:, 2]))
+        return None
+
+    def _geometric_mask(self, T_o, points, context, surface) -> np.ndarray | None:
+        top = self._surface_height(context, surface, context.surface_points.get(surface) if surface else None)
+        if top is None:
+            return None
+        return transform_points(T_o, points)[:, 2] - top < MASK_THRESHOLD
+
+    def _register_mask(self, points: np.ndarray, c: np.ndarray, pred: np.ndarray, prob: np.ndarray,
+                       context: SampleContext, surface: str | None):
+        """Subgoal from the predicted mask: ICP of the masked points onto the surface cloud,
+        keeping the predicted planar position of the centroid."""
+        s = self.settings
+        target = context.surface_points.get(surface) if surface is not None else None
+        top = self._surface_height(context, surface, target)
+        if top is None:
+            raise RpoError(f"{self.name} sampler: surface {surface!r} has neither a point cloud nor a geometry "
+                           f"to register the predicted mask onto")
+        mask = prob > s["mask_threshold"]
+        if mask.sum() < s["min_mask_points"]:
+            mask = np.zeros(len(prob), bool)
+            mask[np.argsort(prob)[-int(s["min_mask_points"]):]] = True
+        src = points[mask]
+        xy = (pred[:3, :3] @ c + pred[:3, 3])[:2]  # predicted planar position of the centroid
+        local = None
+        if target is not None and len(target) >= 10:
+            near = target[np.linalg.norm(target[:, :2] - xy, axis=1) < s["icp_crop_radius"]]
+            local = near if len(near) >= 10 else target
+
+        best = None
+        for name in s["icp_inits"]:
+            R0 = self._initial_rotation(name, pred, src, c)
+            moved = (src - c) @ R0.T
+            T0 = _translation([xy[0], xy[1], top - moved[:, 2].mean()]) @ make_transform(R0) @ _translation(-c)
+            if local is not None:
+                reg = icp(src, local, init=T0, max_correspondence_distance=s["icp_max_distance"])
+                T, fitness, rmse = reg.transform, reg.fitness, reg.inlier_rmse
+            else:
+                T, fitness, rmse = T0, float("nan"), float("nan")
+            T = T.copy()
+            new_c = T[:3, :3] @ c + T[:3, 3]
+            T[:2, 3] += xy - new_c[:2]  # keep the predicted planar translation
+            z = transform_points(T, points)[:, 2]
+            penetration = float(np.mean(z < top - _PENETRATION_TOL))
+            mask_error = float(np.mean(np.abs(transform_points(T, src)[:, 2] - top)))
+            score = penetration + 10.0 * mask_error  # 10 % of the points under the surface ~ 1 cm off it
+            if best is None or score < best[0]:
+                best = (score, T, {"icp_init": name, "icp_fitness": fitness, "icp_rmse": rmse,
+                                   "penetration": penetration, "mask_error": mask_error})
+        return best[1], mask, best[2]
+
+    @staticmethod
+    def _initial_rotation(name: str, pred: np.ndarray, src: np.ndarray, c: np.ndarray) -> np.ndarray:
+        if name == "pitch":
+            return rotation_about([0.0, 1.0, 0.0], np.pi / 2)
+        if name == "predicted":
+            return pred[:3, :3]
+        # mask_normal: turn the masked points' plane normal (pointing out of the object) down
+        centre = src.mean(axis=0)
+        normal = np.linalg.svd(src - centre, full_matrices=False)[2][-1]
+        if normal @ (centre - c) < 0:
+            normal = -normal
+        return _rotation_to(normal / np.linalg.norm(normal), np.array([0.0, 0.0, -1.0]))
+
+
+class GATCVAESampler(_CVAESampler):
+    """The paper's GAT CVAE sampler (``joint_mask`` by default; ``indep_mask``, ``joint_trans``)."""
+
+    name = "gat_cvae"
+    variants = ("joint_mask", "indep_mask", "joint_trans")
+
+
+class PointNetCVAESampler(_CVAESampler):
+    """The PointNet++ CVAE sampler (joint model with mask; ``variant`` is ``pointnet``)."""
+
+    name = "pointnet_cvae"
+    variants = ("pointnet",)
+
+
+@hookimpl
+def rpo_register_samplers():
+    return [GATCVAESampler, PointNetCVAESampler]

@@ -1,0 +1,175 @@
+"""The gat_cvae and pointnet_cvae samplers on tiny models trained on synthetic data."""
+
+import numpy as np
+import pytest
+
+from learning_synthetic import GRASP, PULL, FakeSkill, TABLE_Z, make_sample, table_cloud
+from rpo_framework.errors import RpoError
+from rpo_framework.geometry import make_transform, pose_error, rotation_about, transform_points
+from rpo_framework.interfaces import CloudState, SampleContext
+from rpo_framework.task import Surface
+from rpo_plugins.samplers import learned
+from rpo_plugins.samplers.learned import GATCVAESampler, PointNetCVAESampler
+
+TABLE = Surface(name="table", kind="table")
+SHELF = Surface(name="shelf", top=[0.45, 0.3, 0.25], size=[0.3, 0.4, 0.02])
+
+
+def observed(seed=12345, size=(0.06, 0.08, 0.05)):
+    s = make_sample("grasp_reorient", np.asarray(size), 99, seed, table_cloud())
+    return s, CloudState(points=s.points, points_ds=s.points_ds, T_from_root=np.eye(4), root_id=1, surface="table")
+
+
+def context(seed=0, **kw):
+    kw.setdefault("surfaces", {"table": TABLE})
+    kw.setdefault("surface_points", {"table": table_cloud()})
+    return SampleContext(step=0, last=False, rng=np.random.default_rng(seed), **kw)
+
+
+def check_valid(params, points, arms, max_contact_dist=0.05):
+    for p in params:
+        R = p.T_o[:3, :3]
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        assert set(p.T_pc) == set(arms)
+        for T in p.T_pc.values():
+            np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
+            assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
+            assert np.linalg.norm(points - T[:3, 3], axis=1).min() < max_contact_dist
+
+
+def test_plugin_registers_both_samplers():
+    assert learned.rpo_register_samplers() == [GATCVAESampler, PointNetCVAESampler]
+    assert GATCVAESampler.name == "gat_cvae" and PointNetCVAESampler.name == "pointnet_cvae"
+
+
+def test_pull_proposals_are_planar_with_contacts_on_the_cloud(trained_models):
+    s, cloud = observed()
+    out = GATCVAESampler(checkpoints=str(trained_models)).sample(cloud, PULL, context(), 15)
+    assert len(out) == 15
+    check_valid(out, s.points, ["right"])
+    for p in out:
+        assert p.T_o[2, 3] == pytest.approx(0.0) and p.T_o[2, 2] == pytest.approx(1.0)
+        assert transform_points(p.T_o, s.points)[:, 2].min() == pytest.approx(TABLE_Z, abs=1e-6)
+        assert p.target_surface == "table" and 0 <= p.info["contact_index"] < 100
+        assert p.mask.shape == (100,) and p.mask.dtype == bool
+    assert len({round(p.T_pc["right"][0, 3], 6) for p in out}) > 1  # proposals differ
+
+
+@pytest.mark.parametrize("cls, variant", [(GATCVAESampler, "joint_mask"), (PointNetCVAESampler, "pointnet")])
+def test_reorient_subgoal_registers_the_mask_on_the_table(trained_models, cls, variant):
+    s, cloud = observed()
+    out = cls(checkpoints=trained_models).sample(cloud, GRASP, context(1), 8)
+    assert len(out) == 8
+    check_valid(out, s.points, ["left", "right"])
+    for p in out:
+        assert p.info["variant"] == variant and p.info["icp_init"] in ("pitch", "predicted", "mask_normal")
+        on_table = transform_points(p.T_o, s.points_ds[p.mask])
+        # ICP lays (at least a plane's worth of) the predicted mask onto the table
+        assert (np.abs(on_table[:, 2] - TABLE_Z) < 0.004).sum() >= 3
+
+
+def test_reorient_onto_a_shelf(trained_models):
+    s, cloud = observed()
+    shelf_pts = table_cloud(center=(0.45, 0.3), half=0.15, z=0.25)
+    ctx = context(2, surfaces={"table": TABLE, "shelf": SHELF},
+                  surface_points={"table": table_cloud(), "shelf": shelf_pts}, target_surface="shelf")
+    out = GATCVAESampler(checkpoints=trained_models).sample(cloud, GRASP, ctx, 4)
+    assert all(p.target_surface == "shelf" for p in out)
+    for p in out:
+        assert (np.abs(transform_points(p.T_o, s.points_ds[p.mask])[:, 2] - 0.25) < 0.004).sum() >= 3
+
+
+def test_mask_pipeline_recovers_the_true_subgoal_from_the_true_mask():
+    sampler = GATCVAESampler(icp_inits=["mask_normal"])
+    for seed in range(4):
+        s, _ = observed(seed=500 + seed)
+        pts = s.points_ds
+        wrong_rotation = s.T_o.copy()
+        wrong_rotation[:3, :3] = np.eye(3)  # only the predicted planar position is used
+        c = pts.mean(0)
+        wrong_rotation[:3, 3] = s.T_o[:3, :3] @ c + s.T_o[:3, 3] - c
+        T, mask, info = sampler._register_mask(pts, c, wrong_rotation, s.mask.astype(float), context(), "table")
+        _, deg = pose_error(T, s.T_o)
+        offset = np.linalg.norm(transform_points(T, s.points) - transform_points(s.T_o, s.points), axis=1).mean()
+        assert offset < 0.005 and deg < 4.0, (seed, offset, deg)
+        assert info["penetration"] == 0.0
+
+
+def test_final_step_uses_only_contacts(trained_models):
+    s, cloud = observed()
+    fixed = make_transform(rotation_about([0, 1, 0], np.pi / 2)) @ make_transform(p=[0.0, 0.0, 0.01])
+    out = GATCVAESampler(checkpoints=trained_models).sample(cloud, GRASP, context(3, fixed_subgoal=fixed), 5)
+    for p in out:
+        np.testing.assert_array_equal(p.T_o, fixed)
+        assert p.mask is not None and "icp_init" not in p.info
+    check_valid(out, s.points, ["left", "right"])
+
+
+def test_joint_trans_uses_the_predicted_transform(trained_models):
+    s, cloud = observed()
+    out = GATCVAESampler(variant="joint_trans", checkpoints=trained_models).sample(cloud, GRASP, context(4), 4)
+    check_valid(out, s.points, ["left", "right"])
+    assert all(p.mask is None and "icp_init" not in p.info for p in out)
+
+
+def test_proposals_are_reproducible_from_the_context_rng(trained_models):
+    s, cloud = observed()
+    sampler = GATCVAESampler(checkpoints=trained_models, contact="mean")
+    a = sampler.sample(cloud, GRASP, context(9), 3)
+    b = sampler.sample(cloud, GRASP, context(9), 3)
+    for p, q in zip(a, b):
+        np.testing.assert_array_equal(p.T_o, q.T_o)
+        np.testing.assert_array_equal(p.T_pc["left"], q.T_pc["left"])
+    assert a[0].info["contact_index"] == -1
+
+
+def test_a_cloud_of_another_size_is_resampled(trained_models):
+    s, _ = observed()
+    cloud = CloudState(points=s.points, points_ds=s.points_ds[:60], T_from_root=np.eye(4), surface="table")
+    out = GATCVAESampler(checkpoints=trained_models).sample(cloud, PULL, context(), 2)
+    assert out[0].info["mask_points"].shape == (100, 3) and out[0].mask.shape == (100,)
+
+
+def test_missing_checkpoint_names_the_path_and_the_train_command(tmp_path):
+    s, cloud = observed()
+    sampler = GATCVAESampler(checkpoints=tmp_path, variant="indep_mask")
+    with pytest.raises(RpoError) as err:
+        sampler.sample(cloud, PULL, context(), 1)
+    msg = str(err.value)
+    assert str(tmp_path / "indep_mask" / "pull_right" / "best.json") in msg
+    assert "rpo train --skill pull_right --model indep_mask" in msg
+    per_skill = GATCVAESampler(checkpoints={"pull_right": str(tmp_path / "mine")})
+    assert per_skill.run_dir("pull_right") == tmp_path / "mine"
+
+
+def test_wrong_model_for_the_skill_is_refused(trained_models):
+    s, cloud = observed()
+    sampler = GATCVAESampler(checkpoints={"pull_left": trained_models / "joint_mask" / "pull_right"})
+    with pytest.raises(RpoError, match="pull_right"):
+        sampler.sample(cloud, FakeSkill("pull_left", ("left",), "SE2"), context(), 1)
+
+
+def test_settings_are_validated():
+    with pytest.raises(RpoError, match="unknown settings"):
+        GATCVAESampler(variants="joint_mask")
+    with pytest.raises(RpoError, match="variant"):
+        GATCVAESampler(variant="pointnet")
+    with pytest.raises(RpoError, match="variant"):
+        PointNetCVAESampler(variant="joint_mask")
+    with pytest.raises(RpoError, match="icp_inits"):
+        GATCVAESampler(icp_inits=["guess"])
+    with pytest.raises(RpoError, match="contact"):
+        GATCVAESampler(contact="first")
+    assert PointNetCVAESampler().settings["variant"] == "pointnet"
+
+
+def test_torch_threads_are_restored(trained_models):
+    import torch
+
+    s, cloud = observed()
+    before = torch.get_num_threads()
+    GATCVAESampler(checkpoints=trained_models, torch_threads=2).sample(cloud, PULL, context(), 2)
+    assert torch.get_num_threads() == before
+    with pytest.raises(RpoError, match="torch_threads"):
+        GATCVAESampler(torch_threads=0)
