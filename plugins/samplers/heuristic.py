@@ -38,17 +38,23 @@ from rpo_framework.geometry import (box_surface_points, estimate_normals, icp, i
                                     transform_vectors)
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
+from rpo_framework.palm import lowest_palm_z
 
 _SETTINGS = {
     "max_translation": 0.15,  # m, planar subgoals
     "max_rotation_deg": 60.0,  # planar subgoals
     "edge_margin": 0.08,  # m, keep the moved centroid this far inside the surface
     "top_normal_deg": 20.0,
+    "pull_heading_deg": 90.0,  # spread of the pulling palm's front about the arm's heading
     "side_normal_deg": 20.0,
     "min_contact_height": 0.015,  # m above the surface for grasp contacts
     "antipodal_deg": 15.0,
+    "grasp_attempts": 60,  # antipodal pairs tried per proposal
+    "grasp_axis_power": 4.0,  # grasp axis drawn with weight |axis . y|^power
     "antipodal_line_dist": 0.01,
-    "palm_front_max_deg": 60.0,  # palm front within this angle of straight down
+    "palm_front_max_deg": 55.0,  # palm front within this angle of straight down, at start and goal
+    "palm_clearance": 0.005,  # m, lowest palm corner above the surface at start and goal
+    "place_yaw_deg": 30.0,  # random yaw added to a placement (palms stay on their side)
     "place_radius": 0.08,  # m, grasp-reorient: where to put the object relative to now
     "plane_fit_min": 0.85,  # fraction of points planes must explain, else use the OBB
 }
@@ -72,6 +78,24 @@ def _in_plane_direction(normal: np.ndarray, rng: np.random.Generator, max_deg: f
     d /= np.linalg.norm(d)
     ang = np.radians(rng.uniform(-max_deg, max_deg))
     return rotation_about(normal, ang) @ d
+
+
+def _front_down_both(axis: np.ndarray, R_o: np.ndarray, rng: np.random.Generator, max_deg: float) -> np.ndarray | None:
+    """A palm front orthogonal to ``axis`` within ``max_deg`` of straight down both now and
+    after the rotation ``R_o`` (or ``None`` if no such direction exists)."""
+    down = np.array([0.0, 0.0, -1.0])
+    d0 = down - axis * (down @ axis)
+    d1 = R_o.T @ down
+    d1 = d1 - axis * (d1 @ axis)
+    if np.linalg.norm(d0) < 1e-6 or np.linalg.norm(d1) < 1e-6:
+        return None
+    d0, d1 = d0 / np.linalg.norm(d0), d1 / np.linalg.norm(d1)
+    gap = np.degrees(np.arccos(np.clip(d0 @ d1, -1, 1)))
+    slack = max_deg - gap / 2
+    if slack < 0 or np.linalg.norm(d0 + d1) < 1e-6:
+        return None
+    b = (d0 + d1) / np.linalg.norm(d0 + d1)
+    return rotation_about(axis, np.radians(rng.uniform(-slack, slack))) @ b
 
 
 @dataclass
@@ -132,10 +156,12 @@ class HeuristicSampler(Sampler):
                     out.append(p)
             return out
         model = self._model(cloud)
-        for _ in range(n):
+        for _ in range(3 * n):  # a drawn plane may leave no good grasp: draw again
             p = self._reorient(cloud, model, skill, context)
             if p is not None:
                 out.append(p)
+                if len(out) == n:
+                    break
         return out
 
     def _surface(self, context: SampleContext, name: str | None):
@@ -165,7 +191,9 @@ class HeuristicSampler(Sampler):
         i = rng.choice(idx)
         p, nrm = pts_m[i], normals[i]
         if pull:
-            R = _frame(np.array([0.0, 0.0, 1.0]), rotation_about([0, 0, 1], rng.uniform(-np.pi, np.pi)) @ [1.0, 0, 0])
+            # a random in-plane angle within pull_heading_deg of the arm's natural heading
+            heading = np.radians((60.0 if arm == "right" else -60.0) + rng.uniform(-1, 1) * s["pull_heading_deg"])
+            R = _frame(np.array([0.0, 0.0, 1.0]), np.array([np.cos(heading), np.sin(heading), 0.0]))
         else:
             R = _frame(nrm, _in_plane_direction(nrm, rng, 10.0))
         T_pc = make_transform(R, p)
@@ -227,40 +255,46 @@ class HeuristicSampler(Sampler):
             T_o = self._register_plane(pts, planes[k], surf, target_pts, cloud, ctx)
             if T_o is None:
                 return None
-        # contacts: drop the registration plane, its opposite and low points
-        keep = model.on_face.copy()
-        keep[planes[k].indices] = False
+        # contacts: drop the registration plane, its opposite and low points; antipodal
+        # pairs lie on two opposite faces of what remains
         j = opposite_plane(planes, k)
-        if j is not None:
-            keep[planes[j].indices] = False
         base_z = pts[:, 2].min()
-        keep &= pts[:, 2] > base_z + s["min_contact_height"]
-        idx = np.flatnonzero(keep)
-        if idx.size < 2:
-            return None
-        for _ in range(30):
-            i = rng.choice(idx)
-            p1, n1 = pts[i], normals[i]
-            cand = idx[(normals[idx] @ n1) < -np.cos(np.radians(s["antipodal_deg"]))]
-            if cand.size == 0:
+        high = pts[:, 2] > base_z + s["min_contact_height"]
+        pairs = []
+        for a in range(len(planes)):
+            b = opposite_plane(planes, a)
+            if a in (k, j) or b is None or b in (k, j):
                 continue
-            v = pts[cand] - p1
-            off_line = np.linalg.norm(v - np.outer(v @ -n1, -n1), axis=1)
-            cand = cand[off_line < s["antipodal_line_dist"]]
-            if cand.size == 0:
-                continue
-            i2 = rng.choice(cand)
-            p2, n2 = pts[i2], normals[i2]
-            break
-        else:
+            ia, ib = planes[a].indices[high[planes[a].indices]], planes[b].indices[high[planes[b].indices]]
+            if ia.size and ib.size:
+                pairs.append((a, ia, ib))
+        if not pairs:
             return None
-        axis = n1 - n2
-        axis /= np.linalg.norm(axis)
-        front = _in_plane_direction(axis, rng, s["palm_front_max_deg"])
-        left_first = axis[1] >= 0  # the left arm is on the +y side of the robot
-        pl, nl, pr, nr = (p1, axis, p2, -axis) if left_first else (p2, -axis, p1, axis)
-        T_pc = {"left": make_transform(_frame(nl, front), pl), "right": make_transform(_frame(nr, front), pr)}
-        return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name, info={"plane": k})
+        # prefer squeezing along the robot's left-right axis (the arms come from either side)
+        w = np.array([abs(planes[a].normal[1]) ** s["grasp_axis_power"] + 1e-3 for a, _, _ in pairs])
+        from_z = self._surface(ctx, cloud.surface or surf_name).top_z
+        for _ in range(s["grasp_attempts"]):
+            a, ia, ib = pairs[rng.choice(len(pairs), p=w / w.sum())]
+            axis = planes[a].normal
+            p1 = pts[rng.choice(ia)]
+            v = pts[ib] - p1
+            off_line = np.linalg.norm(v - np.outer(v @ axis, axis), axis=1)
+            near = ib[off_line < s["antipodal_line_dist"]]
+            if near.size == 0:
+                continue
+            p2 = pts[rng.choice(near)]
+            left_first = axis[1] >= 0  # the left arm is on the +y side of the robot
+            pl, nl, pr, nr = (p1, axis, p2, -axis) if left_first else (p2, -axis, p1, axis)
+            for _ in range(5):
+                # the palm front points down at the start and after T_o (wrist off the table)
+                front = _front_down_both(axis, T_o[:3, :3], rng, s["palm_front_max_deg"])
+                if front is None:
+                    break
+                T_pc = {"left": make_transform(_frame(nl, front), pl), "right": make_transform(_frame(nr, front), pr)}
+                if all(lowest_palm_z(T) > from_z + s["palm_clearance"] and
+                       lowest_palm_z(T_o @ T) > surf.top_z + s["palm_clearance"] for T in T_pc.values()):
+                    return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name, info={"plane": k})
+        return None
 
     def _register_plane(self, pts, plane: Plane, surf, target_pts, cloud: CloudState, ctx: SampleContext):
         """T_o that puts ``plane`` face down on ``surf``: analytic start, refined by ICP of the
@@ -273,7 +307,7 @@ class HeuristicSampler(Sampler):
         ang = np.arccos(np.clip(n @ [0.0, 0.0, -1.0], -1, 1))
         R = rotation_about(axis / np.linalg.norm(axis), ang) if np.linalg.norm(axis) > 1e-8 else (
             np.eye(3) if n[2] < 0 else rotation_about([1.0, 0, 0], np.pi))
-        R = rotation_about([0, 0, 1], rng.uniform(-np.pi, np.pi)) @ R
+        R = rotation_about([0, 0, 1], np.radians(rng.uniform(-1, 1) * s["place_yaw_deg"])) @ R
         if ctx.target_surface and ctx.target_surface != cloud.surface:
             top = surf.top_frame()
             hx, hy = surf.size[0] / 2 - 0.05, surf.size[1] / 2 - 0.05
