@@ -1,0 +1,168 @@
+#!/usr/bin/env python
+"""Single-skill benchmark: FeasibleMotion rate, execution success and timing per skill.
+
+Random cuboids (sides uniform in ``--size-min``..``--size-max``, default 5-10 cm; mass
+0.2 kg, friction 0.5 as in the task defaults) rest on the table on a random face, with a
+random yaw, at a random position in front of the robot (x 0.30-0.45 m, y -0.15-0.15 m).
+For every cuboid x start pose x skill, the privileged ``oracle`` sampler proposes
+``--samples`` parameter sets (subgoal + contacts), each is checked with the skill's
+two-stage FeasibleMotion, and up to ``--executions`` feasible ones are executed in physics
+(the world is restored between them). A success moves the object to the requested pose
+within 3 cm and 20 degrees.
+
+Reported per skill: the fraction of samples that pass FeasibleMotion, the execution
+success rate among executed feasible samples (with a 95% Wilson interval), how often the
+palms kept contact, the mean pose error of executions, and median times of one
+feasibility check and of one execution.
+
+    python benchmarks/skills.py                       # 20 cuboids x 5 poses, all skills
+    python benchmarks/skills.py --cuboids 5 --poses 2 --skills pull_right,grasp_reorient
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
+FACE_DOWN_RPY = [(0, 0, 0), (180, 0, 0), (90, 0, 0), (-90, 0, 0), (0, 90, 0), (0, -90, 0)]
+START_X, START_Y = (0.30, 0.45), (-0.15, 0.15)
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return c - h, c + h
+
+
+def make_task(size, xy, yaw_deg, rpy, backend: str):
+    from rpo_framework.task import parse_task
+
+    return parse_task({
+        "name": "skill-benchmark", "backend": backend,
+        "object": {"shape": {"type": "cuboid", "size": [float(v) for v in size]},
+                   "start": {"surface": "table", "xy": [float(v) for v in xy], "yaw_deg": float(yaw_deg),
+                             "rpy_deg": list(rpy)}},
+        "goal": {"relative": {"xyz": [0, 0, 0]}},
+        "skeleton": ["pull_right"],
+        "perception": {"width": 320, "height": 240},
+    })
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--backend", default="pybullet")
+    ap.add_argument("--cuboids", type=int, default=20)
+    ap.add_argument("--poses", type=int, default=5, help="start poses per cuboid")
+    ap.add_argument("--skills", default=",".join(SKILLS))
+    ap.add_argument("--samples", type=int, default=10, help="oracle proposals per skill and start pose")
+    ap.add_argument("--executions", type=int, default=1, help="feasible proposals executed per skill and start pose")
+    ap.add_argument("--size-min", type=float, default=0.05)
+    ap.add_argument("--size-max", type=float, default=0.10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--verbose", action="store_true", help="print every execution")
+    a = ap.parse_args(argv)
+
+    from rpo_framework.interfaces import CloudState, SampleContext
+    from rpo_framework.registry import get_registry
+
+    reg = get_registry()
+    skills = [s.strip() for s in a.skills.split(",") if s.strip()]
+    for s in skills:
+        reg.get("skill", s)  # unknown names fail here, listing the known ones
+    skill_objs = {s: reg.create("skill", s) for s in skills}
+    sampler = reg.create("sampler", "oracle")
+    rng = np.random.default_rng(a.seed)
+    stats = {s: {"samples": 0, "feasible": 0, "exec": 0, "ok": 0, "contact": 0, "cm": [], "deg": [],
+                 "t_check": [], "t_exec": [], "modes": {}} for s in skills}
+    t0 = time.perf_counter()
+    print(f"{a.cuboids} cuboids (sides {a.size_min:.2f}-{a.size_max:.2f} m) x {a.poses} start poses, "
+          f"{a.samples} oracle samples per skill, backend {a.backend}")
+    for i in range(a.cuboids):
+        size = rng.uniform(a.size_min, a.size_max, 3)
+        for j in range(a.poses):
+            xy = [rng.uniform(*START_X), rng.uniform(*START_Y)]
+            rpy = FACE_DOWN_RPY[int(rng.integers(6))]
+            yaw = rng.uniform(-90, 90)
+            task = make_task(size, xy, yaw, rpy, a.backend)
+            backend = reg.create("backend", a.backend)
+            start = None
+            try:
+                backend.build_scene(task)
+                obs = backend.observe()
+                cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
+                                   root_id=1000 * i + j, surface="table")
+                surfaces = backend.surfaces()
+                start = backend.snapshot()
+                for name in skills:
+                    sk, st = skill_objs[name], stats[name]
+                    ctx = SampleContext(step=0, last=False, rng=rng, surfaces=surfaces,
+                                        surface_points=obs.surface_points, backend=backend)
+                    proposals = sampler.sample(cloud, sk, ctx, a.samples)
+                    st["samples"] += a.samples
+                    feasible = []
+                    for p in proposals:
+                        ts = time.perf_counter()
+                        f = sk.feasible(p, cloud, backend)
+                        st["t_check"].append(time.perf_counter() - ts)
+                        if f.ok:
+                            feasible.append((p, f))
+                        else:
+                            st["modes"][f.mode.value] = st["modes"].get(f.mode.value, 0) + 1
+                    st["modes"]["no_sample"] = st["modes"].get("no_sample", 0) + a.samples - len(proposals)
+                    st["feasible"] += len(feasible)
+                    for p, f in feasible[: a.executions]:
+                        backend.restore(start)
+                        ts = time.perf_counter()
+                        res = sk.execute(p, cloud, backend, f)
+                        st["t_exec"].append(time.perf_counter() - ts)
+                        st["exec"] += 1
+                        st["ok"] += int(res.ok)
+                        st["contact"] += int(res.contact_kept)
+                        st["cm"].append(res.error_cm)
+                        st["deg"].append(res.error_deg)
+                        if a.verbose or not res.ok:
+                            print(f"  cuboid {i} pose {j} {name}: {'ok ' if res.ok else 'FAIL'} {res.error_cm:5.2f} cm "
+                                  f"{res.error_deg:5.1f} deg contact {res.contact_kept} size {np.round(size, 3)} "
+                                  f"rpy {rpy} {res.reason}")
+                    backend.restore(start)
+            finally:
+                del start  # drop the snapshot before its backend closes (client ids are reused)
+                backend.close()
+        print(f"cuboid {i + 1}/{a.cuboids} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+
+    header = (f"{'skill':<16}{'feasible':>10}{'success':>10}{'95% CI':>16}{'contact':>9}{'error cm/deg':>15}"
+              f"{'check ms':>10}{'exec s':>8}   rejections")
+    print()
+    print(header)
+    print("-" * len(header))
+    for name in skills:
+        st = stats[name]
+        fr = st["feasible"] / max(st["samples"], 1)
+        sr = st["ok"] / st["exec"] if st["exec"] else float("nan")
+        lo, hi = wilson(st["ok"], st["exec"])
+        cr = st["contact"] / st["exec"] if st["exec"] else float("nan")
+        # pose errors of executions that ran (a transit that finds no path has none)
+        cm = np.nanmean(st["cm"]) if np.isfinite(st["cm"]).any() else float("nan")
+        deg = np.nanmean(st["deg"]) if np.isfinite(st["deg"]).any() else float("nan")
+        tc = 1e3 * np.median(st["t_check"]) if st["t_check"] else float("nan")
+        te = np.median(st["t_exec"]) if st["t_exec"] else float("nan")
+        modes = ", ".join(f"{k} {v}" for k, v in sorted(st["modes"].items()) if v)
+        print(f"{name:<16}{100 * fr:>9.1f}%{100 * sr:>9.1f}%  [{100 * lo:5.1f}, {100 * hi:5.1f}]{100 * cr:>8.0f}%"
+              f"{cm:>8.2f} /{deg:>5.1f}{tc:>10.1f}{te:>8.2f}   {modes}")
+    print(f"\n{sum(s['exec'] for s in stats.values())} executions, wall time {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

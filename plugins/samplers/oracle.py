@@ -1,0 +1,359 @@
+"""The ``oracle`` sampler: skill parameters from the *true* object geometry and pose.
+
+This sampler is **privileged**: it reads the simulator's object pose
+(``context.backend.object_pose()``) and the task's object shape (the backend's task,
+``backend.task`` or the pybullet backend's ``_task``) instead of looking at the point cloud
+alone. It is meant for self-supervised data generation, for testing skills and for the
+skill benchmark, not as a baseline (the ``heuristic`` sampler is that).
+
+The object is modelled by the bounding box of its shape in its body frame (exact for
+cuboids); the pose of a search node is ``cloud.T_from_root @ backend.object_pose()`` (the
+search starts from an observation of the world as it is). Without a task on the backend it
+falls back to the oriented bounding box of the cloud.
+
+Per skill (``n`` independent proposals per call):
+
+* ``pull_*``: the palm on the top face, facing down, at a random point near the face's
+  centre, its front at a random heading within ``pull_heading_deg`` of the arm's natural
+  one (right arm: 60 degrees from +x towards +y, left arm: towards -y);
+  the subgoal a random planar move (``max_translation``, ``max_rotation_deg``) that keeps
+  the object on its surface and in the arm's workspace.
+* ``push_*``: the palm on a random side face, front pointing down (within
+  ``push_tilt_deg``), at a height between ``push_height_min`` above the surface and just
+  below the top; the subgoal moves the object away from the palm (``push_min`` to
+  ``push_max``) with a small sideways part and yaw.
+* ``grasp_reorient``: a grasp axis through two side faces (preferably the one closest to
+  the world y axis), a 90 degree turn about it putting another face down, a random yaw and
+  a place position in ``place_region``; the palms on antipodal points of the two faces
+  (left palm on the +y face, offsets up to ``grasp_inset`` of the half sizes), each palm's
+  front within ``front_max_deg`` of straight down at the start *and* at the goal; palms
+  whose lowest corner would come within ``palm_clearance`` of the surface at either end
+  are redrawn.
+* ``pick_place``: the same grasp (offsets up to ``pick_inset``) keeping the face that is
+  down, a random yaw, and a position on the target surface (``context.target_surface``),
+  or on the same surface within ``pick_radius`` of where it is, in ``pick_region``.
+
+On the last step of a plan (``context.fixed_subgoal``) the subgoal is given and only
+compatible contacts are drawn. ``SkillParams.mask`` marks the downsampled points that end
+on the support surface.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from rpo_framework import hookimpl
+from rpo_framework.errors import RpoError
+from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, transform_points
+from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
+
+_SETTINGS: dict[str, Any] = {
+    "max_translation": 0.12,  # m, pull subgoals
+    "max_rotation_deg": 45.0,  # pull subgoals
+    "edge_margin": 0.06,  # m, the moved centre stays this far inside its surface
+    "contact_inset": 0.35,  # contact offsets from a face's centre, fraction of its half size
+    "grasp_axis_power": 4.0,  # grasp axis choice weighted by |axis . y|^power (0: either side axis)
+    "grasp_inset": 0.7,  # the same for grasp-reorient contacts (drawn until the palms clear the surface)
+    "pick_inset": 0.35,  # the same for pick-place contacts
+    "pull_heading_deg": 60.0,  # spread of the pulling palm's front about the arm's heading
+    "push_min": 0.03,  # m
+    "push_max": 0.12,  # m
+    "push_lateral": 0.02,  # m, sideways part of a push subgoal
+    "push_rotation_deg": 10.0,
+    "push_tilt_deg": 10.0,  # palm front from straight down
+    "push_height_min": 0.03,  # m above the surface for the push contact
+    "front_max_deg": 55.0,  # grasps: largest angle of a palm's front from straight down, start and goal
+    "palm_clearance": 0.005,  # m, grasps: lowest palm corner above the surface
+    "place_region": [[0.30, 0.45], [-0.10, 0.10]],  # grasp-reorient placement, x and y ranges
+    "place_yaw_deg": 30.0,
+    "pick_region": [[0.28, 0.50], [-0.15, 0.15]],  # pick-place goals on the same surface, x and y ranges
+    "pick_radius": 0.12,  # m, pick-place goals on the same surface: at most this far
+    "workspace": [[0.22, 0.55], [-0.35, 0.35]],  # x and y ranges where subgoals may put the object
+    "attempts": 60,
+}
+
+#: Palm volume in the tip frame (x, y, z ranges): the pad with its backing plate, and the
+#: palm body behind it towards the wrist (from the robot description's palm boxes).
+_PALM_BOXES = (((-0.033, 0.033), (0.0, 0.013), (-0.038, 0.025)),
+               ((-0.033, 0.033), (0.0, 0.103), (-0.143, -0.038)))
+_PALM_CORNERS = np.array([[x, y, z] for box in _PALM_BOXES for x in box[0] for y in box[1] for z in box[2]])
+
+
+def _frame(y_axis: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
+    """Rotation whose y axis is ``y_axis`` and whose z axis is ``z_hint`` made orthogonal."""
+    y = y_axis / np.linalg.norm(y_axis)
+    z = z_hint - y * (z_hint @ y)
+    z /= np.linalg.norm(z)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
+def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Smallest rotation taking unit vector ``a`` onto unit vector ``b``."""
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-9:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        return rotation_about(perp, np.pi)
+    return rotation_about(axis, np.arctan2(s, c))
+
+
+def _lowest_palm_z(T_pc: np.ndarray) -> float:
+    return float(transform_points(T_pc, _PALM_CORNERS)[:, 2].min())
+
+
+class _Box:
+    """The object's box at one pose: centre, axes (columns) and half extents, world frame."""
+
+    def __init__(self, T_world: np.ndarray, center_b: np.ndarray, half: np.ndarray):
+        self.T = np.asarray(T_world, float)
+        self.R = self.T[:3, :3]
+        self.center = self.T[:3, :3] @ center_b + self.T[:3, 3]
+        self.half = np.asarray(half, float)
+
+    def vertices(self) -> np.ndarray:
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        return self.center + (signs * self.half) @ self.R.T
+
+    def up_axis(self) -> int:
+        return int(np.argmax(np.abs(self.R[2, :])))
+
+    def face(self, axis: int, sign: float) -> tuple[np.ndarray, np.ndarray]:
+        """Outward normal and centre of the face ``sign * axis``."""
+        n = sign * self.R[:, axis]
+        return n, self.center + n * self.half[axis]
+
+
+class OracleSampler(Sampler):
+    """Privileged sampler on the true object box (see the module notes)."""
+
+    name = "oracle"
+
+    def __init__(self, **settings: Any):
+        unknown = sorted(set(settings) - set(_SETTINGS))
+        if unknown:
+            raise RpoError(f"oracle sampler: unknown settings {unknown}; known: {', '.join(sorted(_SETTINGS))}")
+        super().__init__(**{**_SETTINGS, **settings})
+
+    # ---------------------------------------------------------------------- geometry
+
+    def _object(self, cloud: CloudState, context: SampleContext) -> _Box:
+        backend = context.backend
+        task = None
+        if backend is not None:
+            task = getattr(backend, "task", None) or getattr(backend, "_task", None)
+        if backend is not None and task is not None:
+            bounds = np.asarray(task.object.mesh.bounds, float)
+            T_node = np.asarray(cloud.T_from_root, float) @ backend.object_pose()
+            return _Box(T_node, bounds.mean(axis=0), (bounds[1] - bounds[0]) / 2)
+        T_box, ext = oriented_bounding_box(cloud.points)  # no privileged state: the cloud's box
+        return _Box(T_box, np.zeros(3), np.asarray(ext, float) / 2)
+
+    def _surface(self, context: SampleContext, name: str | None):
+        name = name or "table"
+        surfaces = dict(context.surfaces or {})
+        if not surfaces and context.backend is not None:
+            surfaces = context.backend.surfaces()
+        if name not in surfaces:
+            raise RpoError(f"oracle sampler: unknown surface {name!r}")
+        return surfaces[name]
+
+    def _in_workspace(self, xy: np.ndarray, surf, margin: float | None = None) -> bool:
+        (x0, x1), (y0, y1) = self.settings["workspace"]
+        m = self.settings["edge_margin"] if margin is None else margin
+        return bool(x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1 and surf.contains_xy(xy, margin=m))
+
+    @staticmethod
+    def _planar(center: np.ndarray, d_xy: np.ndarray, theta: float) -> np.ndarray:
+        """Rotation ``theta`` about the vertical through ``center``, then ``d_xy``."""
+        c = np.asarray(center, float)
+        R = rotation_about([0, 0, 1], theta)
+        return make_transform(R, c + [d_xy[0], d_xy[1], 0.0] - R @ c)
+
+    # ---------------------------------------------------------------------- sampling
+
+    def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
+        box = self._object(cloud, context)
+        name = getattr(skill, "name", "")
+        if name.startswith("pull"):
+            draw = self._pull
+        elif name.startswith("push"):
+            draw = self._push
+        elif getattr(skill, "subgoal_space", "SE3") == "SE3":
+            draw = self._grasp
+        else:
+            raise RpoError(f"oracle sampler: no sampling rule for skill {name!r}")
+        out = []
+        for _ in range(n):
+            p = draw(box, cloud, skill, context)
+            if p is not None:
+                out.append(p)
+        return out
+
+    def _params(self, T_o, T_pc, cloud: CloudState, surf, info: dict) -> SkillParams:
+        moved = transform_points(T_o, cloud.points_ds)
+        mask = moved[:, 2] < surf.top_z + 0.005
+        return SkillParams(T_o=T_o, T_pc=T_pc, mask=mask, target_surface=surf.name, info={"sampler": "oracle", **info})
+
+    def _offset(self, rng, box: _Box, axes: tuple[int, int], key: str = "contact_inset") -> np.ndarray:
+        k = self.settings[key]
+        return sum(rng.uniform(-k, k) * box.half[a] * box.R[:, a] for a in axes)
+
+    def _pull(self, box: _Box, cloud: CloudState, skill: Skill, ctx: SampleContext) -> SkillParams | None:
+        s, rng = self.settings, ctx.rng
+        arm = skill.arms[0]
+        surf = self._surface(ctx, cloud.surface)
+        up = box.up_axis()
+        n, c = box.face(up, float(np.sign(box.R[2, up])))
+        others = tuple(a for a in range(3) if a != up)
+        p = c + self._offset(rng, box, others)
+        heading = np.radians(60.0 if arm == "right" else -60.0) + np.radians(rng.uniform(-1, 1) * s["pull_heading_deg"])
+        R = _frame(n, np.array([np.cos(heading), np.sin(heading), 0.0]))
+        T_pc = {arm: make_transform(R, p)}
+        if ctx.fixed_subgoal is not None:
+            return self._params(np.asarray(ctx.fixed_subgoal, float), T_pc, cloud, surf, {"face": "top"})
+        for _ in range(s["attempts"]):
+            r = s["max_translation"] * np.sqrt(rng.uniform())
+            a = rng.uniform(-np.pi, np.pi)
+            d = r * np.array([np.cos(a), np.sin(a)])
+            if self._in_workspace(box.center[:2] + d, surf):
+                th = np.radians(rng.uniform(-1, 1) * s["max_rotation_deg"])
+                return self._params(self._planar(box.center, d, th), T_pc, cloud, surf, {"face": "top"})
+        return None
+
+    def _push(self, box: _Box, cloud: CloudState, skill: Skill, ctx: SampleContext) -> SkillParams | None:
+        s, rng = self.settings, ctx.rng
+        arm = skill.arms[0]
+        surf = self._surface(ctx, cloud.surface)
+        up = box.up_axis()
+        sides = [(a, sg) for a in range(3) if a != up for sg in (-1.0, 1.0)]
+        if ctx.fixed_subgoal is not None:  # the face that the motion pushes on
+            move = (ctx.fixed_subgoal[:3, :3] @ box.center + ctx.fixed_subgoal[:3, 3] - box.center)[:2]
+            sides = [min(sides, key=lambda f: float(box.face(*f)[0][:2] @ move))]
+        axis, sign = sides[rng.integers(len(sides))]
+        n, c = box.face(axis, sign)
+        n = n.copy()
+        n[2] = 0.0
+        n /= np.linalg.norm(n)
+        third = 3 - up - axis
+        top_z = float(box.vertices()[:, 2].max())
+        lo, hi = surf.top_z + s["push_height_min"], top_z - 0.008
+        z = rng.uniform(lo, hi) if hi > lo else hi
+        p = c + rng.uniform(-1, 1) * s["contact_inset"] * box.half[third] * box.R[:, third]
+        p[2] = z
+        down = rotation_about(n, np.radians(rng.uniform(-1, 1) * s["push_tilt_deg"])) @ np.array([0.0, 0.0, -1.0])
+        T_pc = {arm: make_transform(_frame(n, down), p)}
+        if ctx.fixed_subgoal is not None:
+            return self._params(np.asarray(ctx.fixed_subgoal, float), T_pc, cloud, surf, {"face": int(axis)})
+        push = -n[:2]
+        side = np.array([-push[1], push[0]])
+        for _ in range(s["attempts"]):
+            d = push * rng.uniform(s["push_min"], s["push_max"]) + side * rng.uniform(-1, 1) * s["push_lateral"]
+            if self._in_workspace(box.center[:2] + d, surf):
+                th = np.radians(rng.uniform(-1, 1) * s["push_rotation_deg"])
+                return self._params(self._planar(box.center, d, th), T_pc, cloud, surf, {"face": int(axis)})
+        return None
+
+    def _grasp(self, box: _Box, cloud: CloudState, skill: Skill, ctx: SampleContext) -> SkillParams | None:
+        s, rng = self.settings, ctx.rng
+        reorient = getattr(skill, "name", "") == "grasp_reorient"
+        here = cloud.surface or "table"
+        target = ctx.target_surface or here
+        surf_from, surf_to = self._surface(ctx, here), self._surface(ctx, target)
+        up = box.up_axis()
+        for _ in range(s["attempts"]):
+            if ctx.fixed_subgoal is not None:
+                T_o = np.asarray(ctx.fixed_subgoal, float)
+                # a grasp axis that is horizontal before and after
+                axis = min(range(3), key=lambda a: abs(box.R[2, a]) + abs((T_o[:3, :3] @ box.R[:, a])[2]))
+            else:
+                horiz = [a for a in range(3) if a != up]
+                w = np.array([abs(box.R[1, a]) for a in horiz]) ** s["grasp_axis_power"] + 1e-3
+                axis = horiz[rng.choice(2, p=w / w.sum())]
+                T_o = self._grasp_subgoal(box, axis, reorient, surf_to, rng, ctx, here != target)
+                if T_o is None:
+                    continue
+            params = self._grasp_contacts(box, axis, T_o, cloud, surf_from, surf_to, rng, reorient)
+            if params is not None:
+                return params
+        return None
+
+    def _grasp_subgoal(self, box: _Box, axis: int, reorient: bool, surf, rng, ctx: SampleContext,
+                       new_surface: bool) -> np.ndarray | None:
+        s = self.settings
+        if reorient:  # a quarter turn about the grasp axis puts the third axis' face down
+            third = 3 - box.up_axis() - axis
+            down_face = float(rng.choice([-1.0, 1.0])) * box.R[:, third]
+            R_rel = _align(down_face, np.array([0.0, 0.0, -1.0]))
+        else:  # keep the face that is down: the exact vertical alignment of it
+            up = box.up_axis()
+            down_face = -np.sign(box.R[2, up]) * box.R[:, up]
+            R_rel = _align(down_face, np.array([0.0, 0.0, -1.0]))
+        R_rel = rotation_about([0, 0, 1], np.radians(rng.uniform(-1, 1) * s["place_yaw_deg"])) @ R_rel
+        if reorient and not new_surface:
+            (x0, x1), (y0, y1) = s["place_region"]
+            xy = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+            if not surf.contains_xy(xy, margin=s["edge_margin"]):
+                return None
+        elif new_surface:
+            top = surf.top_frame()
+            hx, hy = surf.size[0] / 2, surf.size[1] / 2
+            xy = (top @ np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy), 0.0, 1.0]))[:2]
+            if not self._in_workspace(xy, surf, margin=min(s["edge_margin"], 0.25 * min(hx, hy))):
+                return None
+        else:
+            (x0, x1), (y0, y1) = s["pick_region"]
+            r = s["pick_radius"] * np.sqrt(rng.uniform(0.05, 1.0))
+            a = rng.uniform(-np.pi, np.pi)
+            xy = box.center[:2] + r * np.array([np.cos(a), np.sin(a)])
+            if not (x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1 and surf.contains_xy(xy, margin=s["edge_margin"])):
+                return None
+        verts = (box.vertices() - box.center) @ R_rel.T
+        z = surf.top_z + 0.001 - verts[:, 2].min()
+        c_new = np.array([xy[0], xy[1], z])
+        return make_transform(R_rel, c_new - R_rel @ box.center)
+
+    def _grasp_contacts(self, box: _Box, axis: int, T_o: np.ndarray, cloud: CloudState, surf_from, surf_to,
+                        rng, reorient: bool) -> SkillParams | None:
+        s = self.settings
+        n_plus = box.R[:, axis]
+        left_sign = 1.0 if n_plus[1] >= 0 else -1.0
+        others = tuple(a for a in range(3) if a != axis)
+        u, v = box.R[:, others[0]], box.R[:, others[1]]
+        R_rel = T_o[:3, :3]
+        min_down = np.cos(np.radians(s["front_max_deg"]))
+        T_pc = {}
+        inset = "grasp_inset" if reorient else "pick_inset"
+        for arm, sg in (("left", left_sign), ("right", -left_sign)):
+            n, c = box.face(axis, sg)
+            for _ in range(s["attempts"]):
+                offset = self._offset(rng, box, others, inset)
+                ang = rng.uniform(-np.pi, np.pi)
+                front = np.cos(ang) * u + np.sin(ang) * v  # in the face's plane
+                if -front[2] < min_down or -(R_rel @ front)[2] < min_down:
+                    continue
+                T = make_transform(_frame(n, front), c + offset)
+                if _lowest_palm_z(T) < surf_from.top_z + s["palm_clearance"]:
+                    continue
+                if _lowest_palm_z(T_o @ T) < surf_to.top_z + s["palm_clearance"]:
+                    continue
+                T_pc[arm] = T
+                break
+            else:
+                return None
+        # antipodal: both contacts on one line along the grasp axis (the right palm's point
+        # is the left one's, moved through the object)
+        p_left = T_pc["left"][:3, 3]
+        T_pc["right"][:3, 3] = p_left - left_sign * n_plus * (2 * box.half[axis])
+        if _lowest_palm_z(T_pc["right"]) < surf_from.top_z + s["palm_clearance"] or \
+                _lowest_palm_z(T_o @ T_pc["right"]) < surf_to.top_z + s["palm_clearance"]:
+            return None
+        return self._params(T_o, T_pc, cloud, surf_to, {"grasp_axis": int(axis)})
+
+
+@hookimpl
+def rpo_register_samplers():
+    return [OracleSampler]

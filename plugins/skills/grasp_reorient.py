@@ -1,0 +1,38 @@
+"""Grasp-reorient: both palms squeeze two antipodal faces, lift the object, rotate it and
+put it down on a different face (an SE(3) subgoal between stable poses).
+
+The palms approach along their normals and press through the wrist compliance and
+``press_depth`` (0.5 mm) beyond it: an opposing pair of normal forces that hold the object
+by friction (the gel pad is 2.7 mm thick; pressing much deeper makes the pad's box contacts
+squeeze the object out sideways). They lift it ``lift_height`` above the higher of its start
+and goal, carry it while rotating about its centroid (the carrying height grows until the
+rotating object clears its support by ``carry_clearance``), lower it onto its goal pose and
+let go.
+
+``params.T_pc`` holds ``"left"`` and ``"right"``: the left palm on the face whose outward
+normal points to the robot's left (+y), the right palm on the antipodal face, each front
+pointing down-ish at the start *and* after the rotation (within about 55 degrees of
+straight down, so the wrists stay above the palms), high enough on the faces that the pads'
+lower corners clear the surface at both ends. With this robot model a 90 degree turn is
+feasible for only a few percent of such contacts (wrist limits and singularities during the
+turn); FeasibleMotion finds those.
+"""
+
+from __future__ import annotations
+
+from rpo_framework import hookimpl
+from rpo_framework.skills_base import LiftPalmSkill
+
+
+class GraspReorient(LiftPalmSkill):
+    """Bimanual grasp, lift, rotate and place."""
+
+    name = "grasp_reorient"
+    arms = ("left", "right")
+    default_preconditions = ["reorient_region"]
+    SETTINGS = {**LiftPalmSkill.SETTINGS, "press_depth": 0.0005}
+
+
+@hookimpl
+def rpo_register_skills():
+    return [GraspReorient]

@@ -1,0 +1,682 @@
+"""Shared machinery of the palm skills (public: third-party skills build on it too).
+
+The six skills of Hogan et al. (2020) used by the paper keep *sticking contact*: once the
+palms touch the object, the object moves rigidly with them, so a subgoal ``T_o`` (a world
+frame transform of the object) is realised by moving every palm in contact by the same
+``T_o``. :class:`PalmSkill` turns ``(T_pc, T_o)`` into a motion in phases:
+
+1. **transit** (execution only): from wherever the robot is to the pre-contact
+   configuration, arms the skill does not use going home: all arms at once along the
+   straight joint line when it is collision-free, else one arm at a time (in an order
+   whose intermediate configuration is free) along its line or an OMPL plan from
+   ``robot.plan_transit``. Every transit is re-checked at 0.01 rad before it runs (the
+   planner checks at a coarser resolution).
+2. **approach**: each palm moves along its normal from ``approach_distance`` behind the
+   contact pose (``T_pc`` shifted along its ``+y``) onto ``T_pc``.
+3. **press**: the palm moves on along ``-y`` into the object, slowly (:meth:`PalmSkill.press`):
+   through the travel of the passive wrist compliance (the prismatic palm and gel joints,
+   7.75 mm right, 10 mm left) and ``press_depth`` beyond it. The compliance alone only gives
+   about 1 N, spread unevenly over the pad (one contact point carries it), which does not
+   hold the object in rotation; the last fraction of a millimetre loads the contact through
+   the arm. Pushing only touches the face (``press_through_compliance`` off): pressing a
+   free object just moves it.
+4. **manipulate**: under sticking contact every palm follows ``T(s) @ T_press``, where
+   ``T(s)`` interpolates the object transform from the identity to ``T_o`` *about the
+   object's centroid* (translation of the centroid linear, rotation slerped). Subclasses
+   give the keyframes (:meth:`PalmSkill.object_keyframes`): a planar path for pull/push,
+   lift-carry-place for the grasps.
+5. **release**: the palms back off along their normals by the press plus
+   ``retreat_distance``.
+6. **retract** (execution only): back to the home configuration (transit again).
+
+Contact refinement (paper appendix): before anything else each ``T_pc`` is moved along its
+normal to the dense-cloud point nearest to that line (:func:`refine_contact`, the rule of
+:func:`rpo_framework.geometry.nearest_along_ray`), orientation unchanged.
+
+``feasible`` runs the two-stage FeasibleMotion of :mod:`rpo_framework.feasibility` on the
+sparse Cartesian motion (waypoints ``check_step`` / ``check_angle_deg`` apart);
+``execute`` densifies the checked motion (IK every ``exec_step`` / ``exec_angle_deg``,
+seeded from the checked joint path), time-parametrises it with the phase speeds and runs
+it with ``backend.execute``. The object is moved only by frictional contact with the
+palms: nothing attaches or teleports it, so when the palms slip, the object slips.
+Execution then measures the achieved transform ``T_achieved = T_after @ inv(T_before)``,
+its error to the request (distance of the object frame and geodesic angle between the
+reached pose and ``T_o @ T_before``) and whether every palm kept touching the object
+during the manipulation (``backend.contacts``, every ``monitor_dt``).
+
+Contact poses ``T_pc`` are world poses of the tip frames ``yumi_tip_*``: ``T_pc[:3, 1]`` is
+the outward normal of the touched face (the pad presses along ``-y``) and ``T_pc[:3, 2]``
+the palm's front (pointing away from the wrist). ``params.T_pc`` holds one entry per arm
+in :attr:`PalmSkill.arms`.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation, Slerp
+
+from .errors import RpoError
+from .feasibility import (CartesianMotion, FeasibilitySettings, MotionSegment, check_motion, palm_name)
+from .geometry import geodesic_angle, invert, make_transform, pose_error, rotation_about, transform_points
+from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
+                         Skill, SkillParams)
+from .motion import interpolate_path
+
+__all__ = [
+    "COMMON_SETTINGS",
+    "CartesianMotion",
+    "LiftPalmSkill",
+    "MotionSegment",
+    "PalmSkill",
+    "PlanarPalmSkill",
+    "along_normal",
+    "compliance_travel",
+    "interpolate_poses",
+    "object_frame_path",
+    "palm_name",
+    "planar_about",
+    "refine_contact",
+    "steps_between",
+]
+
+#: Settings every palm skill accepts (``task.skill_settings[name]`` overrides them).
+COMMON_SETTINGS: dict[str, Any] = {
+    "press_depth": 0.001,  # m pressed into the object (beyond the compliance travel, see below)
+    "press_through_compliance": True,  # press past the wrist compliance's travel first
+    "compliance_travel": -1.0,  # m of palm compliance per arm; negative: read from the robot
+    "approach_distance": 0.05,  # m behind the contact pose where the approach starts
+    "retreat_distance": 0.05,  # m the palms back off after the manipulation
+    "speed": 0.05,  # m/s of the palms while manipulating
+    "angular_speed": 0.5,  # rad/s of the palms while manipulating
+    "approach_speed": 0.08,  # m/s approach and release
+    "press_speed": 0.01,  # m/s pressing into the object
+    "transit_speed": 1.0,  # rad/s of the fastest joint on transit moves
+    "transit_timeout": 2.0,  # s for an OMPL transit plan
+    "transit_attempts": 3,  # OMPL plans tried before a transit fails
+    "transit_check_step": 0.01,  # rad between collision checks of a transit path
+    "transit_via_back": 0.06,  # m, via configuration for hard transits: palm backed off ...
+    "transit_via_up": 0.06,  # m ... and raised
+    "return_home": True,  # retract to the home configuration after the release
+    "settle_s": 0.5,  # s of simulation after the release before measuring
+    "dt": 0.02,  # s between waypoints of the executed joint trajectories
+    "check_step": 0.02,  # m between waypoints in FeasibleMotion
+    "check_angle_deg": 10.0,  # deg between waypoints in FeasibleMotion
+    "approach_check_step": 0.08,  # m between approach / release waypoints in FeasibleMotion
+    "exec_step": 0.005,  # m between IK waypoints on execution
+    "exec_angle_deg": 2.0,  # deg between IK waypoints on execution
+    "max_joint_jump": 0.6,  # rad, FeasibleMotion
+    "min_manipulability": 2e-4,  # Yoshikawa measure, FeasibleMotion
+    "refine_contacts": True,  # contact refinement along the palm normal on the dense cloud
+    "refine_max_dist": 0.03,  # m searched either side of T_pc along the normal
+    "refine_max_offset": 0.01,  # m: no cloud point this close to the searched line, no refinement
+    "monitor_dt": 0.25,  # s between contact checks while manipulating
+    "success_cm": 3.0,
+    "success_deg": 20.0,
+    "max_tilt_deg": 5.0,  # planar skills: largest out-of-plane rotation of T_o accepted
+    "max_lift": 0.01,  # m, planar skills: largest vertical motion of T_o accepted
+}
+
+
+# ----------------------------------------------------------------------------- SE(3) helpers
+
+
+def along_normal(T: np.ndarray, d: float) -> np.ndarray:
+    """The tip pose ``T`` moved by ``d`` along its own ``+y`` (away from the object for
+    ``d > 0``, into it for ``d < 0``)."""
+    out = np.array(T, float)
+    out[:3, 3] += d * out[:3, 1]
+    return out
+
+
+def interpolate_poses(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
+    """``n + 1`` poses from ``A`` to ``B`` (both included): linear translation, slerp."""
+    n = max(1, int(n))
+    s = np.linspace(0.0, 1.0, n + 1)
+    rots = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([A[:3, :3], B[:3, :3]])))(s).as_matrix()
+    out = np.repeat(np.eye(4)[None], n + 1, axis=0)
+    out[:, :3, :3] = rots
+    out[:, :3, 3] = (1 - s)[:, None] * A[:3, 3] + s[:, None] * B[:3, 3]
+    return out
+
+
+def steps_between(A: np.ndarray, B: np.ndarray, step: float, angle: float) -> int:
+    """Number of pieces that keep consecutive poses within ``step`` metres / ``angle`` rad."""
+    d = float(np.linalg.norm(B[:3, 3] - A[:3, 3]))
+    a = geodesic_angle(A[:3, :3], B[:3, :3])
+    return max(1, int(np.ceil(max(d / step, a / angle) - 1e-9)))
+
+
+def object_frame_path(K_a: np.ndarray, K_b: np.ndarray, center: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Object transforms between keyframes ``K_a`` and ``K_b`` (world-frame transforms of the
+    object from its start pose) interpolated about the moving ``center`` (the centroid at
+    the start): the centroid travels on a straight line and the rotation is slerped.
+    Returns ``(len(s), 4, 4)``."""
+    c = np.asarray(center, float)
+    ca, cb = K_a[:3, :3] @ c + K_a[:3, 3], K_b[:3, :3] @ c + K_b[:3, 3]
+    rots = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([K_a[:3, :3], K_b[:3, :3]])))(s).as_matrix()
+    out = np.repeat(np.eye(4)[None], len(s), axis=0)
+    out[:, :3, :3] = rots
+    cs = (1 - s)[:, None] * ca + s[:, None] * cb
+    out[:, :3, 3] = cs - np.einsum("nij,j->ni", rots, c)
+    return out
+
+
+def planar_about(T_o: np.ndarray, center: np.ndarray) -> np.ndarray:
+    """The planar transform closest to ``T_o`` as seen from ``center``: the centroid goes
+    where ``T_o`` sends it in x and y, keeps its height, and the rotation is the yaw."""
+    T_o = np.asarray(T_o, float)
+    c = np.asarray(center, float)
+    R = T_o[:3, :3]
+    yaw = np.arctan2(R[1, 0], R[0, 0]) if np.hypot(R[0, 0], R[1, 0]) > 1e-6 else np.arctan2(-R[0, 1], R[1, 1])
+    Rz = rotation_about([0, 0, 1], yaw)
+    c_new = R @ c + T_o[:3, 3]
+    c_new[2] = c[2]
+    return make_transform(Rz, c_new - Rz @ c)
+
+
+# ------------------------------------------------------------------------- compliance
+
+
+_TRAVEL_CACHE: dict[str, float] = {}
+
+
+def compliance_travel(robot: Robot, arm: str) -> float:
+    """How far (m) the palm of ``arm`` gives way along its normal before it is rigid.
+
+    Uses ``robot.compliance_travel(arm)`` when the robot has it; otherwise the summed upper
+    limits of the arm's compliance joints (palm and gel, from the project's robot
+    description); 7.5 mm when neither is available.
+    """
+    fn = getattr(robot, "compliance_travel", None)
+    if callable(fn):
+        return float(fn(arm))
+    if arm not in _TRAVEL_CACHE:
+        _TRAVEL_CACHE[arm] = _travel_from_description(arm)
+    return _TRAVEL_CACHE[arm]
+
+
+def _travel_from_description(arm: str) -> float:
+    import xml.etree.ElementTree as ET
+    from importlib import resources
+
+    import yaml
+
+    try:
+        assets = resources.files("rpo_framework").joinpath("assets")
+        cfg = yaml.safe_load(assets.joinpath("yumi_palms.yaml").read_text())
+        names = set(cfg["compliance"]["joints"][arm])
+        root = ET.fromstring(assets.joinpath(cfg["urdf"]).read_text())
+        total = 0.0
+        for joint in root.iter("joint"):
+            if joint.get("name") in names and joint.get("type") == "prismatic":
+                total += float(joint.find("limit").get("upper"))
+        return total if total > 0 else 0.0075
+    except Exception:  # no description in this installation: the facts' palm travel
+        return 0.0075
+
+
+# ---------------------------------------------------------------------- contact refinement
+
+
+class _CloudTrees:
+    """KD-trees of dense clouds, kept per observed object (in its root frame) so that
+    refining contacts on a moved node cloud does not rebuild the tree."""
+
+    def __init__(self, size: int = 8):
+        self._trees: collections.OrderedDict = collections.OrderedDict()
+        self.size = size
+
+    def tree(self, cloud: CloudState) -> tuple[cKDTree, np.ndarray]:
+        """The tree over the root-frame points and the node-to-root transform."""
+        T_inv = invert(cloud.T_from_root)
+        P = cloud.points
+        probe = transform_points(T_inv, P[[0, len(P) // 2, -1]])
+        key = (cloud.root_id, len(P), tuple(np.round(probe.ravel(), 6)))
+        hit = self._trees.get(key)
+        if hit is None:
+            hit = cKDTree(transform_points(T_inv, P))
+            self._trees[key] = hit
+            while len(self._trees) > self.size:
+                self._trees.popitem(last=False)
+        else:
+            self._trees.move_to_end(key)
+        return hit, T_inv
+
+
+_TREES = _CloudTrees()
+
+
+def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, step: float = 0.001,
+                   max_offset: float = 0.01) -> np.ndarray:
+    """Paper appendix, "Contact Pose Refinement": search the line through ``T_pc`` along the
+    palm normal (``max_dist`` either side, every ``step``) for the dense-cloud point closest
+    to it and move the contact position there; the orientation is unchanged. When no cloud
+    point comes within ``max_offset`` of the searched line the contact is left as it is
+    (there is no surface along the normal to refine onto).
+
+    Same rule as :func:`rpo_framework.geometry.nearest_along_ray`, with the KD-tree cached
+    per observed object."""
+    P = cloud.points
+    if P is None or len(P) == 0:
+        return np.array(T_pc, float)
+    tree, T_inv = _TREES.tree(cloud)
+    t = np.arange(-max_dist, max_dist + step / 2, step)
+    origin, direction = T_pc[:3, 3], -T_pc[:3, 1]
+    samples = transform_points(T_inv, origin + t[:, None] * direction)
+    dist, idx = tree.query(samples)
+    out = np.array(T_pc, float)
+    best = int(np.argmin(dist))
+    if dist[best] <= max_offset:
+        out[:3, 3] = P[idx[best]]
+    return out
+
+
+# ------------------------------------------------------------------------------ the skill
+
+
+class PalmSkill(Skill):
+    """Base of the palm skills: phases, contact refinement, FeasibleMotion and execution.
+
+    A subclass sets ``name``, ``arms``, ``subgoal_space``, ``default_preconditions``,
+    optionally ``SETTINGS`` (extra settings with defaults, or new defaults of common ones)
+    and implements :meth:`object_keyframes`.
+    """
+
+    name: ClassVar[str]
+    arms: ClassVar[tuple[str, ...]]
+    subgoal_space: ClassVar[str]
+    default_preconditions: ClassVar[list[str]] = []
+    SETTINGS: ClassVar[dict[str, Any]] = {}
+
+    def __init__(self, **settings: Any):
+        defaults = {**COMMON_SETTINGS, **self.SETTINGS}
+        unknown = sorted(set(settings) - set(defaults))
+        if unknown:
+            raise RpoError(f"skill {self.name!r}: unknown settings {unknown}; known: {', '.join(sorted(defaults))}")
+        merged = dict(defaults)
+        for k, v in settings.items():
+            d = defaults[k]
+            try:
+                merged[k] = bool(v) if isinstance(d, bool) else type(d)(v) if isinstance(d, (int, float)) else v
+            except (TypeError, ValueError):
+                raise RpoError(f"skill {self.name!r}: setting {k} must be a {type(d).__name__}, got {v!r}") from None
+        super().__init__(**merged)
+        s = self.settings
+        self.feasibility_settings = FeasibilitySettings(max_joint_jump=s["max_joint_jump"],
+                                                        min_manipulability=s["min_manipulability"])
+
+    # ------------------------------------------------------------------ subclass hooks
+
+    def object_keyframes(self, T_o: np.ndarray, cloud: CloudState,
+                         backend: Backend) -> list[tuple[str, np.ndarray, np.ndarray, bool]] | str:
+        """The manipulation as keyframes of the object transform (from its start pose).
+
+        Returns a list of ``(label, K_from, K_to, carried)``: consecutive phases from the
+        identity to ``T_o``, interpolated about the centroid; ``carried`` marks phases in
+        which the object is off its support (its clearance from surfaces is checked). A
+        string instead is a reason why ``T_o`` cannot be done by this skill.
+        """
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ motion
+
+    def press(self, robot: Robot, arm: str) -> float:
+        """Commanded penetration (m) of ``arm``'s palm into the object: the wrist
+        compliance's travel plus ``press_depth`` (just ``press_depth`` when
+        ``press_through_compliance`` is off, as for pushing, where any press only moves
+        the object). Within the travel the compliance only gives a weak (about 1 N)
+        normal force spread unevenly over the pad, which does not hold the object in
+        rotation; the last ``press_depth`` loads the contact through the arm itself."""
+        if not self.settings["press_through_compliance"]:
+            return float(self.settings["press_depth"])
+        travel = self.settings["compliance_travel"]
+        if travel < 0:
+            travel = compliance_travel(robot, arm)
+        return float(travel + self.settings["press_depth"])
+
+    def contact_poses(self, params: SkillParams, cloud: CloudState) -> dict[str, np.ndarray] | str:
+        """The (refined) contact pose of every arm, or a reason string."""
+        missing = [a for a in self.arms if a not in params.T_pc]
+        if missing:
+            return f"no contact pose for arm(s) {', '.join(missing)}"
+        out = {}
+        for arm in self.arms:
+            T = np.asarray(params.T_pc[arm], float)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                return f"contact pose of {arm} is not a finite 4x4 transform"
+            if self.settings["refine_contacts"]:
+                T = refine_contact(T, cloud, self.settings["refine_max_dist"],
+                                   max_offset=self.settings["refine_max_offset"])
+            out[arm] = T
+        return out
+
+    def plan_motion(self, params: SkillParams, cloud: CloudState, backend: Backend,
+                    object_pose: np.ndarray | None = None) -> CartesianMotion | str:
+        """The sparse Cartesian motion of the skill (not yet checked), or a reason string.
+
+        ``object_pose`` is the object's world pose that matches ``cloud``; by default the
+        cloud is taken to be the backend's current object moved by ``cloud.T_from_root``
+        (the planner's search nodes), which is right during planning.
+        """
+        s = self.settings
+        robot = backend.robot
+        if object_pose is None:
+            object_pose = np.asarray(cloud.T_from_root, float) @ backend.object_pose()
+        T_o = np.asarray(params.T_o, float)
+        if T_o.shape != (4, 4) or not np.all(np.isfinite(T_o)):
+            return "subgoal T_o is not a finite 4x4 transform"
+        contacts = self.contact_poses(params, cloud)
+        if isinstance(contacts, str):
+            return contacts
+        keyframes = self.object_keyframes(T_o, cloud, backend)
+        if isinstance(keyframes, str):
+            return keyframes
+        step, ang = s["check_step"], np.radians(s["check_angle_deg"])
+        center = cloud.points.mean(axis=0)
+        press = {a: self.press(robot, a) for a in self.arms}
+        pressed = {a: along_normal(T, -press[a]) for a, T in contacts.items()}
+        allow = tuple((palm_name(a), "object") for a in self.arms)
+        lever = max(float(np.linalg.norm(T[:3, 3] - center)) for T in pressed.values())
+
+        def seg(label, palm, **kw) -> MotionSegment:
+            return MotionSegment(label=label, palm=palm, allow=allow, **kw)
+
+        def straight(A: dict, B: dict, step: float = step) -> dict:
+            n = max(steps_between(A[a], B[a], step, ang) for a in self.arms)
+            return {a: interpolate_poses(A[a], B[a], n) for a in self.arms}
+
+        # Approach and release are short moves along the palm normal: FeasibleMotion solves
+        # their ends (the joint path between is collision-checked); execution solves them
+        # densely like every other phase.
+        line = s["approach_check_step"]
+
+        pre = {a: along_normal(T, s["approach_distance"]) for a, T in contacts.items()}
+        segments = [
+            seg("approach", straight(pre, contacts, line), free_ends=(0,), speed=s["approach_speed"]),
+            seg("press", straight(contacts, pressed, line), speed=s["press_speed"]),
+        ]
+        K_last = np.eye(4)
+        for label, K_a, K_b, carried in keyframes:
+            ca, cb = K_a[:3, :3] @ center + K_a[:3, 3], K_b[:3, :3] @ center + K_b[:3, 3]
+            a = geodesic_angle(K_a[:3, :3], K_b[:3, :3])
+            n = max(1, int(np.ceil(max(np.linalg.norm(cb - ca) / step, a / ang, a * lever / step) - 1e-9)))
+            Ks = object_frame_path(K_a, K_b, center, np.linspace(0.0, 1.0, n + 1))
+            palm = {arm: Ks @ pressed[arm] for arm in self.arms}
+            segments.append(seg(label, palm, object_poses=Ks @ object_pose, in_contact=True,
+                                check_object_clearance=carried, speed=s["speed"], angular_speed=s["angular_speed"]))
+            K_last = K_b
+        goal_seg = len(segments) - 1
+        final = {a: K_last @ pressed[a] for a in self.arms}
+        back = {a: along_normal(T, press[a] + s["retreat_distance"]) for a, T in final.items()}
+        rel = straight(final, back, line)
+        segments.append(seg("release", rel, free_ends=(len(rel[self.arms[0]]) - 1,), speed=s["approach_speed"]))
+        q_rest = np.asarray(robot.home(), float)
+        return CartesianMotion(skill=self.name, arms=tuple(self.arms), q_rest=q_rest, segments=segments,
+                               start_segment=1, goal_index=(goal_seg, segments[goal_seg].n_waypoints - 1),
+                               object_pose=np.asarray(object_pose, float), cloud_points=cloud.points_ds,
+                               T_o=T_o, T_pc=contacts, target_surface=params.target_surface,
+                               info={"center": center})
+
+    # ------------------------------------------------------------------ FeasibleMotion
+
+    def feasible(self, params: SkillParams, cloud: CloudState, backend: Backend,
+                 object_pose: np.ndarray | None = None) -> Feasibility:
+        """Two-stage FeasibleMotion (see :mod:`rpo_framework.feasibility`); the result's
+        ``motion`` is the checked :class:`CartesianMotion` with its joint solution."""
+        motion = self.plan_motion(params, cloud, backend, object_pose)
+        if isinstance(motion, str):
+            return Feasibility.failure(FailureMode.INFEASIBLE_PATH, motion, stage=1)
+        return check_motion(motion, backend, self.feasibility_settings)
+
+    # ------------------------------------------------------------------ execution
+
+    def execute(self, params: SkillParams, cloud: CloudState, backend: Backend,
+                feasibility: Feasibility | None = None) -> ExecutionResult:
+        """Run the skill in physics and measure what it did.
+
+        Reuses ``feasibility.motion`` when it is a checked motion of this skill; otherwise
+        the motion is planned and checked now against the world as it is (the cloud is
+        taken to show the object where it is now).
+        """
+        s = self.settings
+        t0 = time.perf_counter()
+        motion = getattr(feasibility, "motion", None) if feasibility is not None and feasibility.ok else None
+        if not isinstance(motion, CartesianMotion) or motion.skill != self.name or motion.segments[0].q is None:
+            feas = self.feasible(params, cloud, backend, object_pose=backend.object_pose())
+            if not feas.ok:
+                return ExecutionResult(ok=False, contact_kept=False, reason=f"infeasible: {feas.reason}",
+                                       info={"mode": feas.mode.value if feas.mode else None})
+            motion = feas.motion
+        robot = backend.robot
+        T_before = backend.object_pose()
+        info: dict[str, Any] = {"phases": {}}
+
+        # transit to the pre-contact configuration (arms the skill does not use go home)
+        reason = self._transit(backend, motion.first_configuration(), info, "transit")
+        if reason:
+            return ExecutionResult(ok=False, object_pose_before=T_before, object_pose_after=backend.object_pose(),
+                                   contact_kept=False, reason=reason, info=info)
+
+        # the skill's own phases
+        contact_ok = True
+        counts: dict[str, list[int]] = {a: [] for a in self.arms}
+        for seg in motion.segments:
+            q = self._densify(robot, seg)
+            ts = time.perf_counter()
+            if seg.in_contact:
+                n_chunk = max(1, int(round(s["monitor_dt"] / s["dt"])))
+                for k in range(0, len(q) - 1, n_chunk):
+                    chunk = q[k:k + n_chunk + 1]
+                    backend.execute(JointTrajectory(q=chunk, dt=s["dt"], label=f"{self.name}:{seg.label}"))
+                    for arm in self.arms:
+                        c = int(backend.contacts(palm_name(arm), "object"))
+                        counts[arm].append(c)
+                        contact_ok &= c > 0
+            else:
+                backend.execute(JointTrajectory(q=q, dt=s["dt"], label=f"{self.name}:{seg.label}"))
+            info["phases"][seg.label] = round(time.perf_counter() - ts, 4)
+
+        # retract (the object is released: failing to get home is not a skill failure)
+        if s["return_home"]:
+            reason = self._transit(backend, np.asarray(robot.home(), float), info, "retract")
+            if reason:
+                info["retract"] = reason
+        if s["settle_s"] > 0:
+            backend.step(s["settle_s"])
+        T_after = backend.object_pose()
+        achieved = T_after @ invert(T_before)
+        cm, deg = pose_error(T_after, motion.T_o @ T_before)
+        ok = cm <= s["success_cm"] and deg <= s["success_deg"]
+        info.update(contact_counts=counts, wall_s=round(time.perf_counter() - t0, 3),
+                    T_pc_refined={a: T.tolist() for a, T in motion.T_pc.items()})
+        reason = "" if ok else f"pose error {cm:.1f} cm / {deg:.1f} deg" + ("" if contact_ok else " (contact lost)")
+        return ExecutionResult(ok=ok, object_pose_before=T_before, object_pose_after=T_after, achieved_T_o=achieved,
+                               error_cm=cm, error_deg=deg, contact_kept=contact_ok, reason=reason, info=info)
+
+    def _transit(self, backend: Backend, q_target: np.ndarray, info: dict, label: str) -> str:
+        """Move the robot to ``q_target`` without touching anything; a reason on failure.
+
+        All arms at once along the straight joint line when it is collision-free;
+        otherwise one arm at a time (in an order whose intermediate configuration is
+        free), each along its straight line or an OMPL plan. Every path is re-checked at
+        ``transit_check_step`` before it runs.
+        """
+        robot = backend.robot
+        s = self.settings
+        fine = s["transit_check_step"]
+        q_now = np.asarray(backend.robot_configuration(), float)
+        q_target = np.asarray(q_target, float)
+        moving = [a for a in robot.arms
+                  if np.max(np.abs(q_target[robot.arm_slice(a)] - q_now[robot.arm_slice(a)])) > 1e-3]
+        if not moving:
+            return ""
+        ts = time.perf_counter()
+        if not robot.path_in_collision(np.stack([q_now, q_target]), max_step=fine):
+            self._run_path(backend, np.stack([q_now, q_target]), label)
+            info["phases"][label] = round(time.perf_counter() - ts, 4)
+            return ""
+        orders = [moving] if len(moving) == 1 else [moving, moving[::-1]]
+        for order in orders:
+            q = q_now.copy()
+            legs = []
+            for arm in order:
+                q_next = q.copy()
+                q_next[robot.arm_slice(arm)] = q_target[robot.arm_slice(arm)]
+                leg = self._plan_leg(robot, arm, q, q_next)
+                if leg is None:
+                    break
+                legs.append(leg)
+                q = q_next
+            else:
+                for leg, arm in zip(legs, order):
+                    self._run_path(backend, leg, f"{label}_{arm}")
+                info["phases"][label] = round(time.perf_counter() - ts, 4)
+                return ""
+        return f"{label}: no collision-free path for the {' and '.join(moving)} arm" + ("s" if len(moving) > 1 else "")
+
+    def _plan_leg(self, robot: Robot, arm: str, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray | None:
+        """A finely collision-free joint path moving ``arm`` from ``q_from`` to ``q_to``:
+        the straight line, an OMPL plan, or either through a via configuration with the
+        palm backed off further and raised near one end (where the palm is close to the
+        object and a planner's coarse check can let a grazing path through)."""
+        if robot.in_collision(q_from) or robot.in_collision(q_to):
+            return None
+        path = self._leg(robot, arm, q_from, q_to)
+        if path is not None:
+            return path
+        for near in (q_to, q_from):
+            via = self._via(robot, arm, near)
+            if via is None:
+                continue
+            a = self._leg(robot, arm, q_from, via)
+            b = self._leg(robot, arm, via, q_to) if a is not None else None
+            if b is not None:
+                return np.vstack([a, b[1:]])
+        return None
+
+    def _leg(self, robot: Robot, arm: str, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray | None:
+        s = self.settings
+        fine = s["transit_check_step"]
+        line = np.stack([q_from, q_to])
+        if not robot.path_in_collision(line, max_step=fine):
+            return line
+        for _ in range(s["transit_attempts"]):
+            path = robot.plan_transit(arm, q_from, q_to, timeout=s["transit_timeout"])
+            if path is None:
+                continue
+            path = np.asarray(path, float)
+            # planners check at a coarse resolution: re-check finely before moving
+            if not robot.path_in_collision(path, max_step=fine):
+                return path
+            if len(path) == 2:
+                return None  # the planner's own check accepted the straight line: no other plan comes
+        return None
+
+    def _via(self, robot: Robot, arm: str, q: np.ndarray) -> np.ndarray | None:
+        """``q`` with ``arm``'s palm moved ``transit_via_back`` further along its normal and
+        ``transit_via_up`` up (a collision-free configuration near ``q``), or ``None``."""
+        sl = robot.arm_slice(arm)
+        T = along_normal(robot.fk(arm, q[sl]), self.settings["transit_via_back"])
+        T[2, 3] += self.settings["transit_via_up"]
+        sol = robot.ik(arm, T, q[sl])
+        if sol is None:
+            return None
+        via = np.array(q, float)
+        via[sl] = sol
+        return None if robot.in_collision(via) else via
+
+    def _run_path(self, backend: Backend, path: np.ndarray, label: str) -> None:
+        s = self.settings
+        q = interpolate_path(np.asarray(path, float), s["transit_speed"] * s["dt"])
+        backend.execute(JointTrajectory(q=q, dt=s["dt"], label=f"{self.name}:{label}"))
+
+    def _densify(self, robot: Robot, seg: MotionSegment) -> np.ndarray:
+        """Joint trajectory of a checked segment at the execution rate.
+
+        Between checked waypoints the palm poses are interpolated every ``exec_step`` /
+        ``exec_angle_deg`` and solved by IK seeded from the joint-space interpolation
+        (falling back to that interpolation where IK fails or jumps); the result is then
+        resampled in time so that palms move at the segment's speed.
+        """
+        s = self.settings
+        step, ang = s["exec_step"], np.radians(s["exec_angle_deg"])
+        Q = seg.q
+        rows = [Q[0]]
+        times = [0.0]
+        for k in range(len(Q) - 1):
+            n = max(steps_between(seg.palm[a][k], seg.palm[a][k + 1], step, ang) for a in self.arms)
+            poses = {a: interpolate_poses(seg.palm[a][k], seg.palm[a][k + 1], n) for a in self.arms}
+            dur = max(max(float(np.linalg.norm(seg.palm[a][k + 1][:3, 3] - seg.palm[a][k][:3, 3])) / seg.speed,
+                          geodesic_angle(seg.palm[a][k][:3, :3], seg.palm[a][k + 1][:3, :3]) / seg.angular_speed)
+                      for a in self.arms)
+            for j in range(1, n + 1):
+                f = j / n
+                q_lin = (1 - f) * Q[k] + f * Q[k + 1]
+                q = q_lin.copy()
+                if j < n:
+                    for a in self.arms:
+                        sl = robot.arm_slice(a)
+                        sol = robot.ik(a, poses[a][j], rows[-1][sl])
+                        if sol is not None and np.max(np.abs(sol - q_lin[sl])) < 0.2:
+                            q[sl] = sol
+                rows.append(q)
+                times.append(times[-1] + dur / n)
+        rows = np.asarray(rows)
+        times = np.asarray(times)
+        total = times[-1]
+        n_out = max(1, int(np.ceil(total / s["dt"] - 1e-9)))
+        t_out = np.linspace(0.0, total, n_out + 1)
+        return np.column_stack([np.interp(t_out, times, rows[:, j]) for j in range(rows.shape[1])])
+
+
+# ----------------------------------------------------------------------- skill families
+
+
+class PlanarPalmSkill(PalmSkill):
+    """Skills that move the object in SE(2) on its support (pull, push): one manipulation
+    phase, a straight line of the centroid and a yaw rotation about it. A subgoal with more
+    than ``max_tilt_deg`` of tilt or ``max_lift`` of vertical motion is refused; smaller
+    out-of-plane parts are dropped (the object stays on its surface)."""
+
+    subgoal_space = "SE2"
+
+    def object_keyframes(self, T_o, cloud, backend):
+        c = cloud.points.mean(axis=0)
+        tilt = np.degrees(np.arccos(np.clip(T_o[2, 2], -1.0, 1.0)))
+        lift = abs(float((T_o[:3, :3] @ c + T_o[:3, 3])[2] - c[2]))
+        if tilt > self.settings["max_tilt_deg"] or lift > self.settings["max_lift"]:
+            return f"subgoal is not planar (tilt {tilt:.1f} deg, vertical {100 * lift:.1f} cm)"
+        return [("manipulate", np.eye(4), planar_about(T_o, c), False)]
+
+
+class LiftPalmSkill(PalmSkill):
+    """Skills that carry the object in SE(3) (grasp-reorient, pick-place): lift it
+    vertically, carry it at a common height while rotating it about its centroid, and
+    lower it onto its goal. The carrying height is ``lift_height`` above the higher of the
+    start and goal, raised until the rotating object keeps ``carry_clearance`` above both
+    its start and goal support heights."""
+
+    subgoal_space = "SE3"
+    SETTINGS = {"lift_height": 0.05, "carry_clearance": 0.02}
+
+    def object_keyframes(self, T_o, cloud, backend):
+        s = self.settings
+        P = cloud.points_ds if len(cloud.points_ds) else cloud.points
+        c = cloud.points.mean(axis=0)
+        cg = T_o[:3, :3] @ c + T_o[:3, 3]
+        floor = max(float(P[:, 2].min()), float(transform_points(T_o, P)[:, 2].min()))
+        z_carry = max(c[2], cg[2]) + s["lift_height"]
+        # lowest point of the object while it rotates at the carrying height
+        rel = P - c
+        ss = np.linspace(0.0, 1.0, 21)
+        rots = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([np.eye(3), T_o[:3, :3]])))(ss).as_matrix()
+        low = float(np.min(np.einsum("nij,pj->npi", rots, rel)[..., 2]))
+        z_carry = max(z_carry, floor + s["carry_clearance"] - low)
+        L = make_transform(p=[0.0, 0.0, z_carry - c[2]])
+        A = make_transform(p=[0.0, 0.0, z_carry - cg[2]]) @ T_o
+        return [("lift", np.eye(4), L, False), ("carry", L, A, True), ("place", A, T_o, False)]

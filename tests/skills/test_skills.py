@@ -1,0 +1,294 @@
+"""The six palm skills in pybullet physics, FeasibleMotion's failure modes and the helpers.
+
+Every physics test builds one cuboid (5-9 cm sides, task defaults: 0.2 kg, friction 0.5)
+in front of the robot, lets the privileged ``oracle`` sampler propose parameters, checks
+them with the skill's two-stage FeasibleMotion and executes the first feasible one: the
+object must end within 3 cm and 20 degrees of the requested pose, moved only by frictional
+contact with the palms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rpo_framework.errors import RpoError
+from rpo_framework.geometry import box_surface_points, make_transform, pose_error, rotation_about, se2_transform
+from rpo_framework.interfaces import CloudState, FailureMode, SampleContext, SkillParams
+from rpo_framework.registry import get_registry
+from rpo_framework.skills_base import along_normal, object_frame_path, planar_about, refine_contact
+from rpo_framework.task import Surface, parse_task
+
+SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def _task(size, xy, yaw=0.0, rpy=(0, 0, 0)):
+    return parse_task({
+        "name": "skill-test",
+        "object": {"shape": {"type": "cuboid", "size": list(size)},
+                   "start": {"surface": "table", "xy": list(xy), "yaw_deg": yaw, "rpy_deg": list(rpy)}},
+        "goal": {"relative": {"xyz": [0, 0, 0]}},
+        "skeleton": ["pull_right"],
+        "perception": {"width": 320, "height": 240},
+    })
+
+
+@pytest.fixture
+def scene():
+    """``scene(size, xy, yaw, rpy) -> (backend, cloud)``; backends are closed afterwards."""
+    made = []
+
+    def build(size, xy, yaw=0.0, rpy=(0, 0, 0)):
+        backend = get_registry().create("backend", "pybullet")
+        made.append(backend)
+        backend.build_scene(_task(size, xy, yaw, rpy))
+        obs = backend.observe()
+        cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
+                           root_id=len(made), surface="table")
+        return backend, cloud
+
+    yield build
+    for b in made:
+        b.close()
+
+
+def _skill(name, **settings):
+    return get_registry().create("skill", name, **settings)
+
+
+def _first_feasible(skill, backend, cloud, seed, n=40):
+    """The oracle's first proposal that passes FeasibleMotion (params, feasibility)."""
+    sampler = get_registry().create("sampler", "oracle")
+    ctx = SampleContext(step=0, last=False, rng=np.random.default_rng(seed), surfaces=backend.surfaces(),
+                        backend=backend)
+    for params in sampler.sample(cloud, skill, ctx, n):
+        feas = skill.feasible(params, cloud, backend)
+        if feas.ok:
+            return params, feas
+    pytest.fail(f"no feasible {skill.name} proposal among {n}")
+
+
+def _frame(y_axis, z_hint):
+    y = np.asarray(y_axis, float) / np.linalg.norm(y_axis)
+    z = np.asarray(z_hint, float) - y * (y @ z_hint)
+    z /= np.linalg.norm(z)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
+# ----------------------------------------------------------------- skills in physics
+
+# size (m), planar position, yaw (deg), which face is down, oracle seed
+CASES = {
+    "pull_right": ((0.06, 0.07, 0.05), (0.38, -0.06), 20.0, (0, 0, 0), 0),
+    "pull_left": ((0.07, 0.06, 0.055), (0.38, 0.06), -15.0, (0, 0, 0), 0),
+    "push_right": ((0.06, 0.065, 0.07), (0.37, -0.04), 10.0, (0, 0, 0), 1),
+    "push_left": ((0.06, 0.065, 0.07), (0.37, 0.04), -10.0, (0, 0, 0), 1),
+    "pick_place": ((0.06, 0.07, 0.065), (0.37, 0.0), 5.0, (0, 0, 0), 2),
+    "grasp_reorient": ((0.09, 0.08, 0.08), (0.38, 0.02), -10.0, (0, 0, 0), 1),
+}
+
+
+@pytest.mark.parametrize("name", SKILLS)
+def test_skill_moves_the_object_by_the_requested_transform(scene, name):
+    size, xy, yaw, rpy, seed = CASES[name]
+    backend, cloud = scene(size, xy, yaw, rpy)
+    skill = _skill(name)
+    params, feas = _first_feasible(skill, backend, cloud, seed)
+    assert feas.stage == 2 and feas.motion.segments[0].q is not None
+    before = backend.object_pose()
+    res = skill.execute(params, cloud, backend, feas)
+    after = backend.object_pose()
+    cm, deg = pose_error(after, params.T_o @ before)
+    assert res.ok, res.reason
+    assert cm <= 3.0 and deg <= 20.0
+    assert res.error_cm == pytest.approx(cm) and res.error_deg == pytest.approx(deg)
+    assert res.contact_kept
+    np.testing.assert_allclose(res.achieved_T_o, after @ np.linalg.inv(before), atol=1e-9)
+    # the object really moved (by contact), and the robot went back home
+    assert pose_error(after, before)[0] > 1.0 or pose_error(after, before)[1] > 10.0
+    np.testing.assert_allclose(backend.robot_configuration(), backend.robot.home(), atol=0.03)
+
+
+def test_execute_without_feasibility_plans_against_the_world(scene):
+    backend, cloud = scene(*CASES["pull_left"][:4])
+    skill = _skill("pull_left")
+    params, _ = _first_feasible(skill, backend, cloud, 0)
+    res = skill.execute(params, cloud, backend, None)
+    assert res.ok, res.reason
+
+
+# --------------------------------------------------------------- FeasibleMotion failures
+
+
+def _top_contact(backend, arm="right", heading_deg=90.0):
+    P = backend.object_pose()
+    h = np.radians(heading_deg)
+    return make_transform(_frame([0, 0, 1], [np.cos(h), np.sin(h), 0]), P[:3, 3])
+
+
+def test_contact_below_the_table_collides_at_the_start(scene):
+    backend, cloud = scene((0.06, 0.07, 0.05), (0.38, -0.06), 20.0)
+    skill = _skill("pull_right")
+    T = _top_contact(backend)
+    T[2, 3] = 0.1 - 0.02  # 2 cm under the table top, palm facing down
+    f = skill.feasible(SkillParams(T_o=np.eye(4), T_pc={"right": T}), cloud, backend)
+    assert not f.ok and f.mode == FailureMode.COLLIDING_START and f.stage == 1
+    assert "table" in f.reason
+
+
+def test_target_out_of_reach_is_an_infeasible_path(scene):
+    backend, cloud = scene((0.06, 0.07, 0.05), (0.38, -0.06), 20.0)
+    skill = _skill("pull_right")
+    params, _ = _first_feasible(skill, backend, cloud, 0)
+    far = SkillParams(T_o=se2_transform(0.9, 0.0, 0.0), T_pc=params.T_pc)  # 90 cm further out
+    f = skill.feasible(far, cloud, backend)
+    assert not f.ok and f.mode == FailureMode.INFEASIBLE_PATH and "out of reach" in f.reason
+
+
+def test_palm_that_would_hit_the_table_is_rejected(scene):
+    backend, cloud = scene((0.06, 0.065, 0.07), (0.37, -0.04), 10.0)
+    skill = _skill("push_right")
+    P = backend.object_pose()
+    n = -P[:3, 0]  # the face towards the robot
+    p = P[:3, 3] + 0.03 * n
+    p[2] = 0.1 + 0.01  # 1 cm above the table: the pad's lower edge is 2.5 cm below its centre
+    T = make_transform(_frame(n, [0, 0, -1]), p)
+    f = skill.feasible(SkillParams(T_o=se2_transform(0.05, 0.0, 0.0), T_pc={"right": T}), cloud, backend)
+    assert not f.ok and f.mode == FailureMode.COLLIDING_START
+    assert "palm_right" in f.reason and "table" in f.reason
+
+
+def test_missing_or_bad_contacts_are_refused(scene):
+    backend, cloud = scene((0.06, 0.07, 0.05), (0.38, -0.06), 20.0)
+    f = _skill("grasp_reorient").feasible(SkillParams(T_o=np.eye(4), T_pc={"left": np.eye(4)}), cloud, backend)
+    assert not f.ok and "right" in f.reason
+    tilted = SkillParams(T_o=make_transform(rotation_about([1, 0, 0], 0.5)), T_pc={"right": _top_contact(backend)})
+    f = _skill("pull_right").feasible(tilted, cloud, backend)
+    assert not f.ok and f.mode == FailureMode.INFEASIBLE_PATH and "not planar" in f.reason
+
+
+def test_feasibility_leaves_the_world_exactly_as_it_was(scene):
+    backend, cloud = scene((0.085, 0.08, 0.09), (0.38, 0.0), 0.0)
+    pose, q = backend.object_pose(), backend.robot_configuration()
+    sampler = get_registry().create("sampler", "oracle")
+    ctx = SampleContext(step=0, last=False, rng=np.random.default_rng(0), surfaces=backend.surfaces(), backend=backend)
+    modes = set()
+    for name in ("pull_right", "grasp_reorient", "pick_place"):
+        skill = _skill(name)
+        for params in sampler.sample(cloud, skill, ctx, 6):
+            f = skill.feasible(params, cloud, backend)
+            modes.add(f.mode)
+    assert len(modes) >= 2  # both feasible and infeasible checks ran
+    assert np.array_equal(backend.object_pose(), pose)
+    assert np.array_equal(backend.robot_configuration(), q)
+
+
+# ------------------------------------------------------------------ oracle and settings
+
+
+def test_oracle_contacts_follow_the_skill_conventions(scene):
+    backend, cloud = scene((0.06, 0.07, 0.05), (0.38, -0.06), 20.0)
+    sampler = get_registry().create("sampler", "oracle")
+    ctx = SampleContext(step=0, last=False, rng=np.random.default_rng(0), surfaces=backend.surfaces(), backend=backend)
+    top = 0.15
+    for p in sampler.sample(cloud, _skill("pull_right"), ctx, 5):
+        T = p.T_pc["right"]
+        np.testing.assert_allclose(T[:3, 1], [0, 0, 1], atol=1e-3)  # pad faces down onto the (true) top face
+        assert T[2, 3] == pytest.approx(top, abs=1e-3)
+        assert abs(p.T_o[2, 2] - 1.0) < 1e-9 and p.target_surface == "table" and p.mask.shape == (100,)
+    for p in sampler.sample(cloud, _skill("push_left"), ctx, 5):
+        T = p.T_pc["left"]
+        assert abs(T[2, 1]) < 1e-6 and T[2, 2] < -0.9  # side face (normal made horizontal), front down
+        move = (p.T_o[:3, :3] @ cloud.points.mean(0) + p.T_o[:3, 3] - cloud.points.mean(0))[:2]
+        assert move @ -T[:2, 1] > 0  # pushes away from the palm
+    for p in sampler.sample(cloud, _skill("pick_place"), ctx, 5):
+        L, R = p.T_pc["left"], p.T_pc["right"]
+        np.testing.assert_allclose(L[:3, 1], -R[:3, 1], atol=1e-9)  # palms face each other
+        assert L[1, 3] > R[1, 3] and L[2, 2] < 0 and R[2, 2] < 0
+
+
+def test_unknown_settings_are_user_errors():
+    with pytest.raises(RpoError, match="unknown settings"):
+        _skill("pull_right", press=0.01)
+    with pytest.raises(RpoError, match="must be a float"):
+        _skill("pick_place", lift_height="high")
+    with pytest.raises(RpoError, match="unknown settings"):
+        get_registry().create("sampler", "oracle", nope=1)
+    with pytest.raises(RpoError, match="unknown settings"):
+        get_registry().create("precondition", "on_surface", margins=0.1)
+    s = _skill("pick_place", lift_height=0.08)
+    assert s.settings["lift_height"] == 0.08 and s.subgoal_space == "SE3" and s.arms == ("left", "right")
+
+
+def test_skill_declarations():
+    reg = get_registry()
+    for name in SKILLS:
+        cls = reg.get("skill", name)
+        assert cls.name == name and cls.subgoal_space in ("SE2", "SE3")
+    assert reg.get("skill", "pull_right").default_preconditions == ["on_surface"]
+    assert reg.get("skill", "grasp_reorient").default_preconditions == ["reorient_region"]
+    assert reg.get("skill", "push_left").arms == ("left",)
+
+
+# -------------------------------------------------------------------------- geometry
+
+
+def _cloud(points):
+    return CloudState(points=points, points_ds=points[:100], T_from_root=np.eye(4), root_id=99, surface="table")
+
+
+def test_contact_refinement_moves_along_the_normal_only():
+    T_box = make_transform(p=[0.4, 0.0, 0.125])
+    cloud = _cloud(box_surface_points(T_box, np.array([0.06, 0.06, 0.05]), 0.002))
+    T = make_transform(_frame([0, 0, 1], [1, 0, 0]), [0.401, 0.0005, 0.165])  # 1.5 cm above the top face
+    R = refine_contact(T, cloud)
+    assert R[2, 3] == pytest.approx(0.15, abs=1e-9)
+    assert np.linalg.norm(R[:2, 3] - T[:2, 3]) < 0.002 and np.array_equal(R[:3, :3], T[:3, :3])
+    away = make_transform(_frame([0, 0, 1], [1, 0, 0]), [0.6, 0.0, 0.165])  # nothing along this line
+    assert np.array_equal(refine_contact(away, cloud), away)
+    # a moved node cloud (cached tree of its root) gives the moved answer
+    M = se2_transform(0.05, 0.02, 0.3)
+    moved = cloud.transformed(M)
+    np.testing.assert_allclose(refine_contact(M @ T, moved)[:3, 3], (M @ R)[:3, 3], atol=0.003)  # grid ties
+
+
+def test_interpolation_about_the_object():
+    c = np.array([0.4, 0.1, 0.13])
+    T_o = make_transform(rotation_about([0, 0, 1], 0.8), [0.05, -0.02, 0.0]) @ make_transform(p=-c) @ \
+        make_transform(p=c)
+    path = object_frame_path(np.eye(4), T_o, c, np.linspace(0, 1, 5))
+    np.testing.assert_allclose(path[0], np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(path[-1], T_o, atol=1e-12)
+    centres = path[:, :3, :3] @ c + path[:, :3, 3]
+    np.testing.assert_allclose(np.diff(centres, axis=0), np.diff(centres, axis=0)[:1].repeat(4, 0), atol=1e-12)
+    tilt = make_transform(rotation_about([1, 0, 0], 0.02)) @ T_o
+    P = planar_about(tilt, c)
+    assert P[2, 2] == pytest.approx(1.0) and (P[:3, :3] @ c + P[:3, 3])[2] == pytest.approx(c[2])
+    T = make_transform(_frame([0, 1, 0], [0, 0, -1]), [0.3, 0.0, 0.2])
+    np.testing.assert_allclose(along_normal(T, 0.05)[:3, 3], [0.3, 0.05, 0.2])
+
+
+# ----------------------------------------------------------------------- preconditions
+
+
+def test_preconditions():
+    reg = get_registry()
+    table = Surface(name="table", kind="table")
+    ctx = SampleContext(step=0, last=False, rng=np.random.default_rng(0), surfaces={"table": table})
+    on = _cloud(box_surface_points(make_transform(p=[0.4, 0.0, 0.125]), np.array([0.06, 0.06, 0.05]), 0.005))
+    off = on.transformed(se2_transform(0.5, 0.0, 0.0))  # x = 0.9: past the table's far edge
+    assert reg.create("precondition", "on_surface").check(on, ctx).ok
+    r = reg.create("precondition", "on_surface").check(off, ctx)
+    assert not r.ok and "table" in r.reason
+    unknown = CloudState(on.points, on.points_ds, np.eye(4), surface="shelf")
+    assert not reg.create("precondition", "on_surface").check(unknown, ctx).ok
+    region = reg.create("precondition", "reorient_region")
+    assert region.check(on, ctx).ok
+    assert not region.check(on.transformed(se2_transform(0.0, 0.3, 0.0)), ctx).ok
+    custom = reg.create("precondition", "reorient_region", x_range=[0.45, 0.5], y_range=[-0.1, 0.1])
+    assert not custom.check(on, ctx).ok
+    with pytest.raises(RpoError):
+        reg.create("precondition", "reorient_region", x_range=[0.5, 0.4])
