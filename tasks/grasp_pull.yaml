@@ -10,7 +10,7 @@ backend: pybullet
 surfaces:
   - {name: table, kind: table}
 object:
-  shape: {type: cuboid, size: [0.07, 0.06, 0.05]}
+  shape: {type: cuboid, size: [0.08, 0.09, 0.07]}
   start: {surface: table, xy: [0.37, 0.0], yaw_deg: 10}
 goal:
   stable: {surface: table, xy: [0.42, -0.18], yaw_deg: -20, rpy_deg: [0, 90, 0]}

@@ -1,6 +1,6 @@
 # pull_grasp — P→G: pull a box into the reorientation region, then grasp and reorient it.
 #
-# A 6 × 8 × 5 cm box lies on the table out to the robot's right, too far from the
+# A 7 × 10 × 8 cm box lies on the table out to the robot's right, too far from the
 # front-centre of the table for both palms to grasp it. The right palm first pulls it
 # (planar subgoal sampled from the cloud), then both palms squeeze two opposite faces,
 # lift, roll it by 90° and place it on another face. The last subgoal is computed by the
@@ -12,7 +12,7 @@ backend: pybullet
 surfaces:
   - {name: table, kind: table}
 object:
-  shape: {type: cuboid, size: [0.06, 0.08, 0.05]}
+  shape: {type: cuboid, size: [0.07, 0.10, 0.08]}
   start: {surface: table, xy: [0.42, -0.2], yaw_deg: 25}
 goal:
   stable: {surface: table, xy: [0.37, 0.0], yaw_deg: 0, rpy_deg: [90, 0, 0]}

@@ -10,7 +10,7 @@ backend: pybullet
 surfaces:
   - {name: table, kind: table}
 object:
-  shape: {type: cuboid, size: [0.06, 0.07, 0.05]}
+  shape: {type: cuboid, size: [0.08, 0.10, 0.07]}
   start: {surface: table, xy: [0.45, -0.22], yaw_deg: 40}
 goal:
   stable: {surface: table, xy: [0.45, -0.2], yaw_deg: -30, rpy_deg: [90, 0, 0]}

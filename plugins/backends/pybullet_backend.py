@@ -57,10 +57,26 @@ from rpo_framework.motion import interpolate_path, plan_joint_path
 from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
 from rpo_framework.task import TABLE_TOP_Z, Bottle, Cuboid, Cylinder, MeshShape
 
-try:
-    import pybullet as pb
-except ImportError:  # pragma: no cover - pybullet is a hard dependency of rpo
-    pb = None
+def _import_pybullet():
+    """Import pybullet without its build banner, which it prints from C onto stdout."""
+    import os
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            import pybullet
+    except ImportError:  # pragma: no cover - pybullet is a hard dependency of rpo
+        return None
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    return pybullet
+
+
+pb = _import_pybullet()
 
 ARM_NAMES = ("left", "right")
 #: Penetration depth (metres) beyond which two shapes count as colliding; exact touching

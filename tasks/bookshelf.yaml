@@ -1,0 +1,31 @@
+# bookshelf — the paper's multi-surface demo: a book lying on the table ends standing
+# upright on an elevated shelf, in five steps.
+#
+# The book (16 × 12 × 7 cm) lies flat on the table out to the right. The shelf is a
+# second surface, a board 16 cm above the floor on the left of the table; its own point
+# cloud, segmented from the cameras' images, is the registration target of the step that
+# places the book on it. The right palm pulls the book to the front-centre, both palms
+# stand it up on its long edge, the right palm pulls it into place, both palms reorient it
+# again as needed, and both palms pick it up and place it, standing, on the shelf. The last
+# subgoal is solved by the planner from the goal; the others are sampled from the clouds.
+#
+#   rpo run tasks/bookshelf.yaml
+name: bookshelf
+backend: pybullet
+surfaces:
+  - {name: table, kind: table}
+  - {name: shelf, top: [0.42, 0.26, 0.2], size: [0.24, 0.16, 0.02]}
+object:
+  shape: {type: cuboid, size: [0.16, 0.12, 0.07]}
+  start: {surface: table, xy: [0.44, -0.16], yaw_deg: 10}
+  mass: 0.3
+goal:
+  stable: {surface: shelf, xy: [0.42, 0.26], yaw_deg: 0, rpy_deg: [90, 0, 0]}
+skeleton:
+  - pull_right
+  - grasp_reorient
+  - pull_right
+  - grasp_reorient
+  - {skill: pick_place, target: shelf}
+samplers: {default: heuristic}
+planner: {k_max: 10, timeout_s: 300, seed: 0}
