@@ -1,0 +1,64 @@
+"""`rpo run` / `rpo plan`: bad input gives one message and exit 2; shipped tasks succeed."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rpo(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "rpo_framework.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)
+
+
+def task_file(tmp_path, **changes):
+    data = yaml.safe_load((ROOT / "tasks" / "grasp_pull.yaml").read_text())
+    for k, v in changes.items():
+        node = data
+        keys = k.split(".")
+        for key in keys[:-1]:
+            node = node[key]
+        node[keys[-1]] = v
+    p = tmp_path / "task.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+@pytest.mark.parametrize("command", ["run", "plan"])
+@pytest.mark.parametrize("case,changes,expected", [
+    ("malformed", {"object.shape.size": [0.1, 0.1]}, "object.shape.size: expected 3 positive numbers"),
+    ("unknown_plugin", {"samplers.default": "clairvoyant"}, "samplers.default: unknown sampler 'clairvoyant'"),
+    ("missing_mesh", {"object.shape": {"type": "mesh", "file": "no/such/mesh.obj"}}, "mesh file not found"),
+    ("goal_off_surfaces", {"goal": {"pose": {"position": [2.0, 2.0, 0.2]}}}, "off every surface"),
+])
+def test_bad_input_exit_2_without_traceback(tmp_path, command, case, changes, expected):
+    r = rpo(command, str(task_file(tmp_path, **changes)), "--json")
+    assert r.returncode == 2, r.stderr
+    assert expected in r.stderr
+    assert "Traceback" not in r.stderr and r.stdout == ""
+
+
+def test_unknown_task_file():
+    r = rpo("run", "tasks/nope.yaml")
+    assert r.returncode == 2 and "task file not found" in r.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["grasp_pull", "pull_grasp"])
+def test_shipped_task_succeeds(tmp_path, task):
+    r = rpo("run", f"tasks/{task}.yaml", "--json", "--out", str(tmp_path / "out"))
+    data = json.loads(r.stdout)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert data["plan_found"] and data["success"]
+    assert data["pose_error_cm"] <= 3.0 and data["pose_error_deg"] <= 20.0
+    assert {"task", "seed", "planning_time_s", "samples", "failures", "steps"} <= set(data)
+    assert [s["skill"] for s in data["steps"]] == yaml.safe_load((ROOT / "tasks" / f"{task}.yaml").read_text())["skeleton"]
+    files = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"plan.json", "stats.json", "scene_0_before.png"} <= files
+    assert sum(f.startswith("plan_") and f.endswith(".png") for f in files) == 2
+    assert sum(f.startswith("scene_") for f in files) == 3
