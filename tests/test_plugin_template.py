@@ -50,3 +50,11 @@ def test_a_task_can_name_the_template_plugins(installed):
     # without the package the same task is refused, naming the missing skill
     r = rpo(dict(os.environ), "validate", str(task))
     assert r.returncode == 2 and "unknown skill 'lift_turn'" in r.stderr
+
+
+@pytest.mark.slow
+def test_the_template_skill_plans_and_executes(installed, tmp_path):
+    r = rpo(installed, "run", str(TEMPLATE / "tasks" / "lift_turn.yaml"), "--json", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr[-2000:]
+    data = json.loads(r.stdout)
+    assert data["success"] and [s["skill"] for s in data["steps"]] == ["lift_turn"]

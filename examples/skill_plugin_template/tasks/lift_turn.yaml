@@ -1,4 +1,4 @@
-# lift_turn — the example plugin's skill in a task: turn a box by 60° in place with both
+# lift_turn — the example plugin's skill in a task: turn a box by 30° in place with both
 # palms, lifting it so that it does not slide on the table.
 #
 #   pip install ./examples/skill_plugin_template
@@ -8,10 +8,10 @@ backend: pybullet
 surfaces:
   - {name: table, kind: table}
 object:
-  shape: {type: cuboid, size: [0.06, 0.07, 0.05]}
+  shape: {type: cuboid, size: [0.08, 0.09, 0.08]}
   start: {surface: table, xy: [0.37, 0.0], yaw_deg: 0}
 goal:
-  stable: {surface: table, xy: [0.37, 0.0], yaw_deg: 60}
+  stable: {surface: table, xy: [0.37, 0.0], yaw_deg: 30}
 skeleton: [lift_turn]
 samplers:
   default: heuristic
