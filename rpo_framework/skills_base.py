@@ -9,8 +9,9 @@ frame transform of the object) is realised by moving every palm in contact by th
    configuration, arms the skill does not use going home: all arms at once along the
    straight joint line when it is collision-free, else one arm at a time (in an order
    whose intermediate configuration is free) along its line or an OMPL plan from
-   ``robot.plan_transit``. Every transit is re-checked at 0.01 rad before it runs (the
-   planner checks at a coarser resolution).
+   ``robot.plan_transit``, if need be through a via configuration with the palm backed
+   off and raised. Every transit is re-checked at 0.01 rad before it runs (the planner
+   checks at a coarser resolution and can let a path graze the object).
 2. **approach**: each palm moves along its normal from ``approach_distance`` behind the
    contact pose (``T_pc`` shifted along its ``+y``) onto ``T_pc``.
 3. **press**: the palm moves on along ``-y`` into the object, slowly (:meth:`PalmSkill.press`):
@@ -503,7 +504,7 @@ class PalmSkill(Skill):
 
         All arms at once along the straight joint line when it is collision-free;
         otherwise one arm at a time (in an order whose intermediate configuration is
-        free), each along its straight line or an OMPL plan. Every path is re-checked at
+        free), each along a path from :meth:`_plan_leg`. Every path is re-checked at
         ``transit_check_step`` before it runs.
         """
         robot = backend.robot
