@@ -14,18 +14,18 @@ name: bookshelf
 backend: pybullet
 surfaces:
   - {name: table, kind: table}
-  - {name: shelf, top: [0.42, 0.26, 0.2], size: [0.24, 0.16, 0.02]}
+  - {name: shelf, top: [0.42, 0.26, 0.2], size: [0.16, 0.24, 0.02]}
 object:
   shape: {type: cuboid, size: [0.16, 0.12, 0.07]}
-  start: {surface: table, xy: [0.44, -0.16], yaw_deg: 10}
+  start: {surface: table, xy: [0.44, -0.16], yaw_deg: 80}
   mass: 0.3
 goal:
-  stable: {surface: shelf, xy: [0.42, 0.26], yaw_deg: 0, rpy_deg: [90, 0, 0]}
+  stable: {surface: shelf, xy: [0.42, 0.26], yaw_deg: 90, rpy_deg: [90, 0, 0]}
 skeleton:
   - pull_right
   - grasp_reorient
   - pull_right
-  - grasp_reorient
+  - pick_place
   - {skill: pick_place, target: shelf}
 samplers: {default: heuristic}
 planner: {k_max: 10, timeout_s: 300, seed: 0}

@@ -34,11 +34,11 @@ import numpy as np
 from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import (box_surface_points, estimate_normals, icp, invert, make_transform,
-                                    oriented_bounding_box, rotation_about, segment_planes, transform_points,
+                                    oriented_bounding_box, rotation_about, rotation_between, segment_planes, transform_points,
                                     transform_vectors)
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import lowest_palm_z
+from rpo_framework.palm import lowest_palm_z, palm_frame
 
 _SETTINGS = {
     "max_translation": 0.15,  # m, planar subgoals
@@ -58,15 +58,6 @@ _SETTINGS = {
     "place_radius": 0.08,  # m, grasp-reorient: where to put the object relative to now
     "plane_fit_min": 0.85,  # fraction of points planes must explain, else use the OBB
 }
-
-
-def _frame(y_axis: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
-    """Rotation whose y axis is ``y_axis`` and whose z axis is ``z_hint`` made orthogonal."""
-    y = y_axis / np.linalg.norm(y_axis)
-    z = z_hint - y * (z_hint @ y)
-    z /= np.linalg.norm(z)
-    x = np.cross(y, z)
-    return np.column_stack([x, y, z])
 
 
 def _in_plane_direction(normal: np.ndarray, rng: np.random.Generator, max_deg: float) -> np.ndarray:
@@ -193,9 +184,9 @@ class HeuristicSampler(Sampler):
         if pull:
             # a random in-plane angle within pull_heading_deg of the arm's natural heading
             heading = np.radians((60.0 if arm == "right" else -60.0) + rng.uniform(-1, 1) * s["pull_heading_deg"])
-            R = _frame(np.array([0.0, 0.0, 1.0]), np.array([np.cos(heading), np.sin(heading), 0.0]))
+            R = palm_frame(np.array([0.0, 0.0, 1.0]), np.array([np.cos(heading), np.sin(heading), 0.0]))
         else:
-            R = _frame(nrm, _in_plane_direction(nrm, rng, 10.0))
+            R = palm_frame(nrm, _in_plane_direction(nrm, rng, 10.0))
         T_pc = make_transform(R, p)
         surf = self._surface(ctx, ctx.target_surface or cloud.surface)
         push_dir = None if pull else -nrm[:2] / max(np.linalg.norm(nrm[:2]), 1e-9)
@@ -290,7 +281,7 @@ class HeuristicSampler(Sampler):
                 front = _front_down_both(axis, T_o[:3, :3], rng, s["palm_front_max_deg"])
                 if front is None:
                     break
-                T_pc = {"left": make_transform(_frame(nl, front), pl), "right": make_transform(_frame(nr, front), pr)}
+                T_pc = {"left": make_transform(palm_frame(nl, front), pl), "right": make_transform(palm_frame(nr, front), pr)}
                 if all(lowest_palm_z(T) > from_z + s["palm_clearance"] and
                        lowest_palm_z(T_o @ T) > surf.top_z + s["palm_clearance"] for T in T_pc.values()):
                     return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name, info={"plane": k})
@@ -302,11 +293,7 @@ class HeuristicSampler(Sampler):
         s, rng = self.settings, ctx.rng
         c = pts.mean(0)
         # rotation turning the plane normal to -z, then a random yaw
-        n = plane.normal
-        axis = np.cross(n, [0.0, 0.0, -1.0])
-        ang = np.arccos(np.clip(n @ [0.0, 0.0, -1.0], -1, 1))
-        R = rotation_about(axis / np.linalg.norm(axis), ang) if np.linalg.norm(axis) > 1e-8 else (
-            np.eye(3) if n[2] < 0 else rotation_about([1.0, 0, 0], np.pi))
+        R = rotation_between(plane.normal, [0.0, 0.0, -1.0])
         R = rotation_about([0, 0, 1], np.radians(rng.uniform(-1, 1) * s["place_yaw_deg"])) @ R
         if ctx.target_surface and ctx.target_surface != cloud.surface:
             top = surf.top_frame()

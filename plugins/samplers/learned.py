@@ -64,7 +64,7 @@ import numpy as np
 from rpo_framework import hookimpl
 from rpo_framework.datagen.format import MASK_THRESHOLD
 from rpo_framework.errors import RpoError
-from rpo_framework.geometry import (centered_features, downsample_uniform, from_pose7, icp, make_transform,
+from rpo_framework.geometry import (rotation_between, centered_features, downsample_uniform, from_pose7, icp, make_transform,
                                     project_se2, rotation_about, transform_points)
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.learning import default_models_dir, default_run_dir
@@ -87,20 +87,6 @@ _PENETRATION_TOL = 0.005
 
 def _translation(p) -> np.ndarray:
     return make_transform(p=np.asarray(p, float))
-
-
-def _rotation_to(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
-    if s < 1e-9:
-        if c > 0:
-            return np.eye(3)
-        perp = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(perp) < 1e-6:
-            perp = np.cross(a, [0.0, 1.0, 0.0])
-        return rotation_about(perp, np.pi)
-    return rotation_about(axis, np.arctan2(s, c))
 
 
 def _average_quaternion(q: np.ndarray) -> np.ndarray:
@@ -318,7 +304,7 @@ class _CVAESampler(Sampler):
         normal = np.linalg.svd(src - centre, full_matrices=False)[2][-1]
         if normal @ (centre - c) < 0:
             normal = -normal
-        return _rotation_to(normal / np.linalg.norm(normal), np.array([0.0, 0.0, -1.0]))
+        return rotation_between(normal / np.linalg.norm(normal), np.array([0.0, 0.0, -1.0]))
 
 
 class GATCVAESampler(_CVAESampler):

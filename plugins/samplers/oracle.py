@@ -46,8 +46,9 @@ import numpy as np
 
 from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
-from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, transform_points
+from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
+from rpo_framework.palm import lowest_palm_z, palm_frame
 
 _SETTINGS: dict[str, Any] = {
     "max_translation": 0.12,  # m, pull subgoals
@@ -73,37 +74,6 @@ _SETTINGS: dict[str, Any] = {
     "workspace": [[0.22, 0.55], [-0.35, 0.35]],  # x and y ranges where subgoals may put the object
     "attempts": 60,
 }
-
-#: Palm volume in the tip frame (x, y, z ranges): the pad with its backing plate, and the
-#: palm body behind it towards the wrist (from the robot description's palm boxes).
-_PALM_BOXES = (((-0.033, 0.033), (0.0, 0.013), (-0.038, 0.025)),
-               ((-0.033, 0.033), (0.0, 0.103), (-0.143, -0.038)))
-_PALM_CORNERS = np.array([[x, y, z] for box in _PALM_BOXES for x in box[0] for y in box[1] for z in box[2]])
-
-
-def _frame(y_axis: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
-    """Rotation whose y axis is ``y_axis`` and whose z axis is ``z_hint`` made orthogonal."""
-    y = y_axis / np.linalg.norm(y_axis)
-    z = z_hint - y * (z_hint @ y)
-    z /= np.linalg.norm(z)
-    return np.column_stack([np.cross(y, z), y, z])
-
-
-def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking unit vector ``a`` onto unit vector ``b``."""
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
-    if s < 1e-9:
-        if c > 0:
-            return np.eye(3)
-        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        return rotation_about(perp, np.pi)
-    return rotation_about(axis, np.arctan2(s, c))
-
-
-def _lowest_palm_z(T_pc: np.ndarray) -> float:
-    return float(transform_points(T_pc, _PALM_CORNERS)[:, 2].min())
-
 
 class _Box:
     """The object's box at one pose: centre, axes (columns) and half extents, world frame."""
@@ -211,7 +181,7 @@ class OracleSampler(Sampler):
         others = tuple(a for a in range(3) if a != up)
         p = c + self._offset(rng, box, others)
         heading = np.radians(60.0 if arm == "right" else -60.0) + np.radians(rng.uniform(-1, 1) * s["pull_heading_deg"])
-        R = _frame(n, np.array([np.cos(heading), np.sin(heading), 0.0]))
+        R = palm_frame(n, np.array([np.cos(heading), np.sin(heading), 0.0]))
         T_pc = {arm: make_transform(R, p)}
         if ctx.fixed_subgoal is not None:
             return self._params(np.asarray(ctx.fixed_subgoal, float), T_pc, cloud, surf, {"face": "top"})
@@ -245,7 +215,7 @@ class OracleSampler(Sampler):
         p = c + rng.uniform(-1, 1) * s["contact_inset"] * box.half[third] * box.R[:, third]
         p[2] = z
         down = rotation_about(n, np.radians(rng.uniform(-1, 1) * s["push_tilt_deg"])) @ np.array([0.0, 0.0, -1.0])
-        T_pc = {arm: make_transform(_frame(n, down), p)}
+        T_pc = {arm: make_transform(palm_frame(n, down), p)}
         if ctx.fixed_subgoal is not None:
             return self._params(np.asarray(ctx.fixed_subgoal, float), T_pc, cloud, surf, {"face": int(axis)})
         push = -n[:2]
@@ -287,11 +257,11 @@ class OracleSampler(Sampler):
         if reorient:  # a quarter turn about the grasp axis puts the third axis' face down
             third = 3 - box.up_axis() - axis
             down_face = float(rng.choice([-1.0, 1.0])) * box.R[:, third]
-            R_rel = _align(down_face, np.array([0.0, 0.0, -1.0]))
+            R_rel = rotation_between(down_face, np.array([0.0, 0.0, -1.0]))
         else:  # keep the face that is down: the exact vertical alignment of it
             up = box.up_axis()
             down_face = -np.sign(box.R[2, up]) * box.R[:, up]
-            R_rel = _align(down_face, np.array([0.0, 0.0, -1.0]))
+            R_rel = rotation_between(down_face, np.array([0.0, 0.0, -1.0]))
         R_rel = rotation_about([0, 0, 1], np.radians(rng.uniform(-1, 1) * s["place_yaw_deg"])) @ R_rel
         if reorient and not new_surface:
             (x0, x1), (y0, y1) = s["place_region"]
@@ -335,10 +305,10 @@ class OracleSampler(Sampler):
                 front = np.cos(ang) * u + np.sin(ang) * v  # in the face's plane
                 if -front[2] < min_down or -(R_rel @ front)[2] < min_down:
                     continue
-                T = make_transform(_frame(n, front), c + offset)
-                if _lowest_palm_z(T) < surf_from.top_z + s["palm_clearance"]:
+                T = make_transform(palm_frame(n, front), c + offset)
+                if lowest_palm_z(T) < surf_from.top_z + s["palm_clearance"]:
                     continue
-                if _lowest_palm_z(T_o @ T) < surf_to.top_z + s["palm_clearance"]:
+                if lowest_palm_z(T_o @ T) < surf_to.top_z + s["palm_clearance"]:
                     continue
                 T_pc[arm] = T
                 break
@@ -348,8 +318,8 @@ class OracleSampler(Sampler):
         # is the left one's, moved through the object)
         p_left = T_pc["left"][:3, 3]
         T_pc["right"][:3, 3] = p_left - left_sign * n_plus * (2 * box.half[axis])
-        if _lowest_palm_z(T_pc["right"]) < surf_from.top_z + s["palm_clearance"] or \
-                _lowest_palm_z(T_o @ T_pc["right"]) < surf_to.top_z + s["palm_clearance"]:
+        if lowest_palm_z(T_pc["right"]) < surf_from.top_z + s["palm_clearance"] or \
+                lowest_palm_z(T_o @ T_pc["right"]) < surf_to.top_z + s["palm_clearance"]:
             return None
         return self._params(T_o, T_pc, cloud, surf_to, {"grasp_axis": int(axis)})
 

@@ -82,6 +82,20 @@ def rotation_about(axis, angle: float) -> np.ndarray:
     return Rotation.from_rotvec(axis / n * angle).as_matrix()
 
 
+def rotation_between(a, b) -> np.ndarray:
+    """(3,3) smallest rotation taking unit vector ``a`` onto unit vector ``b`` (a half turn
+    about a perpendicular axis when they are opposite)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-9:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return rotation_about(perp, np.pi)
+    return rotation_about(axis, np.arctan2(s, c))
+
+
 def rpy_to_matrix(rpy) -> np.ndarray:
     """URDF roll-pitch-yaw (3,) -> (3,3): ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
     return Rotation.from_euler("xyz", np.asarray(rpy, float)).as_matrix()

@@ -30,7 +30,6 @@ or shapes disagree with the card.
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -38,6 +37,7 @@ from typing import Any, Mapping
 
 import torch
 
+from ..datagen.format import sha256_of
 from ..errors import RpoError
 from .models import MODEL_CLASSES, PoseCVAE
 
@@ -53,14 +53,6 @@ except ImportError:  # pragma: no cover - depends on the environment
 def weights_suffix() -> str:
     """``.safetensors`` when the package is installed, else ``.pt``."""
     return ".safetensors" if _safetensors is not None else ".pt"
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _atomic_write_bytes(path: Path, write) -> None:
@@ -115,7 +107,7 @@ def save_checkpoint(model: PoseCVAE, directory: str | Path, name: str = "best", 
         "arms": list(arms),
         "n_points": int(n_points),
         "weights": weights.name,
-        "weights_sha256": _sha256(weights),
+        "weights_sha256": sha256_of(weights),
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "dataset": dict(dataset or {}),
         "training": dict(training or {}),
@@ -208,7 +200,7 @@ def load_checkpoint(path: str | Path, name: str = "best", *, expect_variant: str
     wpath = cpath.parent / card["weights"]
     if not wpath.is_file():
         raise RpoError(f"checkpoint weights {wpath} (named by {cpath}) do not exist")
-    if card.get("weights_sha256") and _sha256(wpath) != card["weights_sha256"]:
+    if card.get("weights_sha256") and sha256_of(wpath) != card["weights_sha256"]:
         raise RpoError(f"{wpath}: sha256 does not match its model card {cpath} (weights replaced or torn write)")
     state = _read_weights(wpath)
     expected = model.state_dict()
