@@ -13,8 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .errors import RpoError
-from .geometry import invert, pose_error, to_pose7
+from .geometry import geodesic_angle, icp, invert, make_transform, pose_error, to_pose7
 from .interfaces import Backend, CloudState, ExecutionResult, Observation
 from .planner import Plan, StepSpec, plan as run_planner
 from .registry import Registry, get_registry
@@ -43,6 +42,7 @@ class RunReport:
     pose_error_deg: float | None = None
     success: bool = False
     images: dict[str, np.ndarray] = field(default_factory=dict)
+    replans: list[dict] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         stats = self.plan.stats.as_dict() if self.plan else {}
@@ -60,6 +60,7 @@ class RunReport:
             "executed": [{"step": o.step, "skill": o.skill, "ok": o.result.ok, "error_cm": _round(o.result.error_cm),
                           "error_deg": _round(o.result.error_deg), "contact_kept": o.result.contact_kept,
                           "reason": o.result.reason} for o in self.executed],
+            "replans": self.replans,
             "stats": stats,
         }
 
@@ -83,37 +84,83 @@ class Session:
     def __init__(self, task: Task, registry: Registry, backend: Backend, steps: list[StepSpec], seed: int):
         self.task, self.registry, self.backend, self.steps, self.seed = task, registry, backend, steps, seed
 
-    def observe_root(self) -> tuple[Observation, CloudState]:
+    def observe_root(self, surface: str | None = None, root_id: int = 0) -> tuple[Observation, CloudState]:
         obs = self.backend.observe()
-        start_surface = getattr(self.task.object.start, "surface", None)
+        surface = surface or getattr(self.task.object.start, "surface", None)
         root = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
-                          root_id=0, surface=start_surface)
+                          root_id=root_id, surface=surface)
         return obs, root
 
     def plan(self, progress: Callable[[dict], None] | None = None) -> tuple[Plan, Observation, np.ndarray]:
         obs, root = self.observe_root()
         start = self.backend.object_pose()
         T_des = self.task.goal_pose(self.task.start_pose()) @ invert(start)
+        self.T_des = T_des
         p = self.task.planner
         result = run_planner(root, T_des, self.steps, self.backend, k_max=p.k_max, timeout_s=p.timeout_s,
                              rng=np.random.default_rng(self.seed), surfaces={s.name: s for s in self.task.surfaces},
                              surface_points=obs.surface_points, progress=progress)
         return result, obs, T_des
 
-    def execute(self, plan: Plan, on_step: Callable[[StepOutcome], None] | None = None) -> list[StepOutcome]:
-        outcomes = []
-        for i, (step, spec) in enumerate(zip(plan.steps, self.steps)):
+    def execute(self, plan: Plan, on_step: Callable[[StepOutcome], None] | None = None,
+                progress: Callable[[dict], None] | None = None) -> list[StepOutcome]:
+        """Run the plan's steps in physics. Open loop by default; with
+        ``execution.replan`` the object is observed before every later step and, when it
+        is off the planned cloud by more than ``replan_cm`` / ``replan_deg`` (registered
+        with ICP), the rest of the skeleton is planned anew from what is seen."""
+        outcomes: list[StepOutcome] = []
+        ex = self.task.execution
+        steps, offset, replans = list(plan.steps), 0, 0
+        self.replans: list[dict] = []
+        i = 0
+        while i < len(steps):
+            step = steps[i]
+            k = offset + i
+            if k > 0 and ex.replan and replans < ex.max_replans:
+                planned = step.cloud_before
+                obs, now = self.observe_root(surface=planned.surface, root_id=replans + 1)
+                T_corr, cm, deg = cloud_offset(planned.points, now.points)
+                if cm > ex.replan_cm or deg > ex.replan_deg:
+                    replans += 1
+                    # what has happened so far, relative to the first observation
+                    T_now = T_corr @ planned.T_from_root
+                    p = self.task.planner
+                    budget = max(1.0, p.timeout_s - sum(r["planning_time_s"] for r in self.replans))
+                    new = run_planner(now, self.T_des @ invert(T_now), self.steps[k:], self.backend, k_max=p.k_max,
+                                      timeout_s=budget, rng=np.random.default_rng(self.seed + 1000 * replans),
+                                      surfaces={s.name: s for s in self.task.surfaces},
+                                      surface_points=obs.surface_points, progress=progress)
+                    self.replans.append({"before_step": k, "offset_cm": round(cm, 3), "offset_deg": round(deg, 2),
+                                         "found": new.found, "planning_time_s": new.stats.planning_time_s,
+                                         "samples": new.stats.samples})
+                    if not new.found:
+                        break
+                    steps, offset, i = list(new.steps), k, 0
+                    step = steps[0]
+            spec = self.steps[offset + i]
             res = spec.skill.execute(step.params, step.cloud_before, self.backend, step.feasibility)
-            out = StepOutcome(step=i, skill=step.skill, result=res, image=self.backend.render())
+            out = StepOutcome(step=offset + i, skill=step.skill, result=res, image=self.backend.render())
             outcomes.append(out)
             if on_step:
                 on_step(out)
             if not res.ok:
                 break
+            i += 1
         return outcomes
 
     def close(self) -> None:
         self.backend.close()
+
+
+def cloud_offset(planned: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """How far the observed cloud is from the planned one: the rigid correction ``T`` (ICP
+    of the planned cloud onto the observed one), the move of the planned centroid under it
+    (cm) and its rotation (deg)."""
+    c = planned.mean(axis=0)
+    init = make_transform(p=observed.mean(axis=0) - c)
+    T = icp(planned, observed, init=init, max_correspondence_distance=0.03, max_iterations=80).transform
+    cm = 100.0 * float(np.linalg.norm(T[:3, :3] @ c + T[:3, 3] - c))
+    return T, cm, float(np.degrees(geodesic_angle(np.eye(3), T[:3, :3])))
 
 
 def open_session(task: Task, registry: Registry | None = None, seed: int | None = None) -> Session:
@@ -157,7 +204,8 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
         plan_result, obs, _ = session.plan(progress)
         report.plan, report.observation = plan_result, obs
         if plan_result.found and execute:
-            report.executed = session.execute(plan_result, on_step)
+            report.executed = session.execute(plan_result, on_step, progress)
+            report.replans = session.replans
             report.final_pose = session.backend.object_pose()
             cm, deg = pose_error(report.final_pose, report.goal_pose)
             report.pose_error_cm, report.pose_error_deg = cm, deg
@@ -167,8 +215,3 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
         return report
     finally:
         session.close()
-
-
-def require(cond: bool, message: str) -> None:
-    if not cond:
-        raise RpoError(message)

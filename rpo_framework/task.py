@@ -340,11 +340,14 @@ class PlannerSettings(_Model):
 
 
 class ExecutionSettings(_Model):
-    enabled: bool = True
     success_cm: float = Field(3.0, gt=0)
     success_deg: float = Field(20.0, gt=0)
-    settle_s: float = Field(0.5, ge=0)
-    speed: float = Field(1.0, gt=0, le=5.0)
+    #: Before each step after the first, look again; when the object is further than
+    #: replan_cm / replan_deg from where the plan expects it, plan the rest anew.
+    replan: bool = True
+    replan_cm: float = Field(1.0, gt=0)
+    replan_deg: float = Field(5.0, gt=0)
+    max_replans: int = Field(3, ge=0)
 
 
 class NoiseSettings(_Model):
