@@ -107,7 +107,8 @@ class Session:
         """Run the plan's steps in physics. Open loop by default; with
         ``execution.replan`` the object is observed before every later step and, when it
         is off the planned cloud by more than ``replan_cm`` / ``replan_deg`` (registered
-        with ICP), the rest of the skeleton is planned anew from what is seen."""
+        with ICP), the rest of the skeleton is planned anew from what is seen; when no new
+        plan is found within ``replan_timeout_s`` the old one goes on."""
         outcomes: list[StepOutcome] = []
         ex = self.task.execution
         steps, offset, replans = list(plan.steps), 0, 0
@@ -125,7 +126,7 @@ class Session:
                     # what has happened so far, relative to the first observation
                     T_now = T_corr @ planned.T_from_root
                     p = self.task.planner
-                    budget = max(1.0, p.timeout_s - sum(r["planning_time_s"] for r in self.replans))
+                    budget = min(ex.replan_timeout_s, p.timeout_s)
                     new = run_planner(now, self.T_des @ invert(T_now), self.steps[k:], self.backend, k_max=p.k_max,
                                       timeout_s=budget, rng=np.random.default_rng(self.seed + 1000 * replans),
                                       surfaces={s.name: s for s in self.task.surfaces},
@@ -133,10 +134,9 @@ class Session:
                     self.replans.append({"before_step": k, "offset_cm": round(cm, 3), "offset_deg": round(deg, 2),
                                          "found": new.found, "planning_time_s": new.stats.planning_time_s,
                                          "samples": new.stats.samples})
-                    if not new.found:
-                        break
-                    steps, offset, i = list(new.steps), k, 0
-                    step = steps[0]
+                    if new.found:  # otherwise go on with the plan as it was
+                        steps, offset, i = list(new.steps), k, 0
+                        step = steps[0]
             spec = self.steps[offset + i]
             res = spec.skill.execute(step.params, step.cloud_before, self.backend, step.feasibility)
             out = StepOutcome(step=offset + i, skill=step.skill, result=res, image=self.backend.render())

@@ -345,8 +345,9 @@ class ExecutionSettings(_Model):
     #: Before each step after the first, look again; when the object is further than
     #: replan_cm / replan_deg from where the plan expects it, plan the rest anew.
     replan: bool = True
-    replan_cm: float = Field(1.0, gt=0)
+    replan_cm: float = Field(1.5, gt=0)
     replan_deg: float = Field(5.0, gt=0)
+    replan_timeout_s: float = Field(60.0, gt=0)
     max_replans: int = Field(3, ge=0)
 
 

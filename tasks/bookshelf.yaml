@@ -4,10 +4,12 @@
 # The book (16 × 12 × 7 cm) lies flat on the table out to the right. The shelf is a
 # second surface, a board 16 cm above the floor on the left of the table; its own point
 # cloud, segmented from the cameras' images, is the registration target of the step that
-# places the book on it. The right palm pulls the book to the front-centre, both palms
-# stand it up on its long edge, the right palm pulls it into place, both palms reorient it
-# again as needed, and both palms pick it up and place it, standing, on the shelf. The last
-# subgoal is solved by the planner from the goal; the others are sampled from the clouds.
+# places the book on it. The right palm pulls the book, in two moves, to the front-centre
+# of the table while it lies flat; both palms stand it up on its long edge; both palms
+# pick it up and set it down where it can be reached for the last step, in which both
+# palms lift it onto the shelf, standing. The last subgoal is solved by the planner from
+# the goal; the others are sampled from the clouds. Execution re-observes the book before
+# every step and replans the rest when it is off the plan.
 #
 #   rpo run tasks/bookshelf.yaml
 name: bookshelf
@@ -23,8 +25,8 @@ goal:
   stable: {surface: shelf, xy: [0.42, 0.26], yaw_deg: 90, rpy_deg: [90, 0, 0]}
 skeleton:
   - pull_right
-  - grasp_reorient
   - pull_right
+  - grasp_reorient
   - pick_place
   - {skill: pick_place, target: shelf}
 samplers: {default: heuristic}
