@@ -2,12 +2,11 @@
 # upright on an elevated shelf, in five steps.
 #
 # The book (16 × 12 × 7 cm) lies flat on the table out to the right. The shelf is a
-# second surface, a board 16 cm above the floor on the left of the table; its own point
+# second surface, a board 10 cm above the table on its left; its own point
 # cloud, segmented from the cameras' images, is the registration target of the step that
-# places the book on it. The right palm pulls the book, in two moves, to the front-centre
-# of the table while it lies flat; both palms stand it up on its long edge; both palms
-# pick it up and set it down where it can be reached for the last step, in which both
-# palms lift it onto the shelf, standing. The last subgoal is solved by the planner from
+# places the book on it. The right palm pulls the book, in three moves, to the
+# front-centre of the table while it lies flat; both palms stand it up on its long edge;
+# both palms lift it onto the shelf, standing. The last subgoal is solved by the planner from
 # the goal; the others are sampled from the clouds. Execution re-observes the book before
 # every step and replans the rest when it is off the plan.
 #
@@ -26,8 +25,8 @@ goal:
 skeleton:
   - pull_right
   - pull_right
+  - pull_right
   - grasp_reorient
-  - pick_place
   - {skill: pick_place, target: shelf}
 samplers: {default: heuristic}
 planner: {k_max: 10, timeout_s: 300, seed: 0}
