@@ -53,6 +53,7 @@ in :attr:`PalmSkill.arms`.
 
 from __future__ import annotations
 
+import abc
 import collections
 import time
 from typing import Any, ClassVar
@@ -313,6 +314,7 @@ class PalmSkill(Skill):
 
     # ------------------------------------------------------------------ subclass hooks
 
+    @abc.abstractmethod
     def object_keyframes(self, T_o: np.ndarray, cloud: CloudState,
                          backend: Backend) -> list[tuple[str, np.ndarray, np.ndarray, bool]] | str:
         """The manipulation as keyframes of the object transform (from its start pose).
