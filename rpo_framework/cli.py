@@ -1,4 +1,4 @@
-"""The ``rpo`` command line: plugins, validate, plan, run.
+"""The ``rpo`` command line: plugins, validate, plan, run, datagen, train.
 
 Errors a user can cause are printed as one message (no traceback) with exit status 2.
 """
