@@ -90,6 +90,12 @@ def _stdout_to_stderr():
         yield saved
     finally:
         sys.stdout.flush()
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)  # C libraries' buffered stdout goes to stderr too
+        except (OSError, AttributeError):
+            pass
         os.dup2(saved, 1)
         os.close(saved)
 

@@ -58,22 +58,34 @@ from rpo_framework.perception import CameraFrame, default_cameras, make_observat
 from rpo_framework.task import TABLE_TOP_Z, Bottle, Cuboid, Cylinder, MeshShape
 
 def _import_pybullet():
-    """Import pybullet without its build banner, which it prints from C onto stdout."""
+    """Import pybullet without its build banner (printed from C onto stderr at import)."""
     import os
     import sys
 
-    sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = os.dup(2)
     try:
         with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
             import pybullet
     except ImportError:  # pragma: no cover - pybullet is a hard dependency of rpo
         return None
     finally:
-        os.dup2(saved, 1)
+        _flush_c_stdio()
+        os.dup2(saved, 2)
         os.close(saved)
     return pybullet
+
+
+def _flush_c_stdio() -> None:
+    """Flush the C library's stdio buffers, so that what they hold goes where the file
+    descriptors point now."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # pragma: no cover - no C library to flush
+        pass
 
 
 pb = _import_pybullet()
