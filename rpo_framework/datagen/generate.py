@@ -289,9 +289,8 @@ def _run_ray(args: list[tuple], address: str | None, record: Callable, tick: Cal
 def _summarise(manifest: dict[str, Any]) -> None:
     total = ShardStats()
     for s in manifest["shards"]:
-        st = ShardStats()
-        st.add(ShardStats(**{k: v for k, v in s["stats"].items() if k != "failures"}, failures=s["stats"].get("failures", {})))
-        total.add(st)
+        total.add(ShardStats(**{k: v for k, v in s["stats"].items() if k != "failures"},
+                             failures=dict(s["stats"].get("failures", {}))))
     manifest["samples"] = sum(s["samples"] for s in manifest["shards"])
     manifest["attempts"] = total.attempts
     manifest["objects"] = len({o for s in manifest["shards"] for o in s.get("objects", [])})

@@ -35,6 +35,7 @@ sampling and radius grouping of :mod:`rpo_framework.learning.ops`.
 
 from __future__ import annotations
 
+import abc
 from typing import Any
 
 import torch
@@ -68,7 +69,7 @@ def _full_adj(x: Tensor) -> Tensor:
     return x.new_ones(x.size(-2), x.size(-2))
 
 
-class PoseCVAE(torch.nn.Module):
+class PoseCVAE(torch.nn.Module, abc.ABC):
     r"""Base class of the skill CVAEs: reparameterisation, :meth:`forward` and
     :meth:`sample` on top of the subclasses' :meth:`encode` and :meth:`decode`.
 
@@ -91,14 +92,17 @@ class PoseCVAE(torch.nn.Module):
     length_scale: float
 
     @property
+    @abc.abstractmethod
     def hparams(self) -> dict[str, Any]:
         raise NotImplementedError
 
+    @abc.abstractmethod
     def encode(self, x_bar: Tensor, T_o: Tensor, T_pc: Tensor, mask: Tensor | None) -> tuple[Tensor, Tensor]:
         r"""Posterior :math:`q(\mathbf{z} \mid X, \mathbf{y})` as ``(mu, logvar)``, each
         :math:`(B, L)`; inputs in model units, ``T_pc`` flattened to :math:`(B, 7A)`."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def decode(self, x_bar: Tensor, z: Tensor) -> dict[str, Tensor]:
         r"""Predictions ``T_o``, ``T_pc`` (and ``mask_logits``) from :math:`\bar{X}` and
         latents :math:`(B, L)`, in model units."""
