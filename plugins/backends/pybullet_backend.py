@@ -21,22 +21,20 @@ Beyond the :class:`~rpo_framework.interfaces.Robot` interface, :class:`PybulletR
 offers ``ik(..., restarts=, avoid_collisions=, q_other=, allow=, check_object=)``,
 ``plan_transit(..., allow=, seed=, simplify=)``, ``jacobian(arm, q_arm)``,
 ``compliance_travel(arm)``, ``link_pose(link, q)`` and the context manager
-``object_at(T)`` (collision queries against a hypothetical object pose).
+``object_at(T)`` (collision queries against a hypothetical object pose). What does not
+depend on pybullet (the numpy IK, IK restarts, path checks, OMPL transit planning, the time
+parametrisation of ``execute``) is shared with the SAPIEN backend in
+:mod:`rpo_plugins.backends._common`.
 """
 
 from __future__ import annotations
 
-import functools
 import itertools
-import math
-import re
 import tempfile
 import warnings
 import weakref
-import xml.etree.ElementTree as ET
 from contextlib import contextmanager
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
@@ -44,18 +42,35 @@ import numpy as np
 
 from rpo_framework import hookimpl
 from rpo_framework.errors import BackendUnavailable, RpoError
-from rpo_framework.geometry import invert, make_transform, matrix_to_quat, pose_error, rpy_to_matrix
-from rpo_framework.interfaces import (
-    Backend,
-    CollisionReport,
-    ExecutionResult,
-    JointTrajectory,
-    Observation,
-    Robot,
-)
-from rpo_framework.motion import interpolate_path, plan_joint_path
+from rpo_framework.geometry import invert, make_transform, matrix_to_quat, pose_error
+from rpo_framework.interfaces import Backend, ExecutionResult, JointTrajectory, Observation
 from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
-from rpo_framework.task import TABLE_TOP_Z, Bottle, Cuboid, Cylinder, MeshShape
+from rpo_framework.task import Bottle, Cuboid, Cylinder, MeshShape
+
+from ._common import (  # noqa: F401  (constants re-exported for callers of this module)
+    APPROACH_SPEED,
+    ARM_NAMES,
+    COLLISION_TOLERANCE,
+    IK_TOL_DEG,
+    IK_TOL_M,
+    SETTLE_ANG,
+    SETTLE_LIMIT_S,
+    SETTLE_LIN,
+    SETTLE_MAX_S,
+    SETTLE_MIN_S,
+    SETTLE_TOL,
+    TRACK_TOL,
+    ArmChain,
+    ChainRobot,
+    arm_chain,
+    box_surface_geometry,
+    check_trajectory,
+    execution_targets,
+    kinematic_urdf,
+    object_com,
+    robot_pair,
+    urdf_text,
+)
 
 def _import_pybullet():
     """Import pybullet without its build banner (printed from C onto stderr at import)."""
@@ -90,34 +105,9 @@ def _flush_c_stdio() -> None:
 
 pb = _import_pybullet()
 
-ARM_NAMES = ("left", "right")
-#: Penetration depth (metres) beyond which two shapes count as colliding; exact touching
-#: (and numerical noise around it) does not.
-COLLISION_TOLERANCE = 1e-4
-#: IK acceptance: FK of the solution within this distance (m) and angle (deg) of the target.
-IK_TOL_M = 0.002
-IK_TOL_DEG = 2.0
-#: Joint speed (rad/s) of the approach segment ``execute`` adds when a trajectory does not
-#: start at the robot's current configuration.
-APPROACH_SPEED = 1.0
-#: ``execute`` keeps holding the final waypoint until every arm joint is this close (rad)...
-SETTLE_TOL = 2e-3
-#: ... or this long (s) has passed; ``ok`` requires the final error under TRACK_TOL.
-SETTLE_MAX_S = 0.5
-TRACK_TOL = 0.02
-#: Settling of the object when a scene is built: at least / at most this long (s), and
-#: until its speed is below these (m/s, rad/s).
-SETTLE_MIN_S, SETTLE_LIMIT_S = 0.25, 2.0
-SETTLE_LIN, SETTLE_ANG = 2e-3, 2e-2
-#: Legs of raised box surfaces: side length (m) and inset from the top's edge (m).
-LEG_SIZE, LEG_INSET = 0.02, 0.01
 #: Pixel sampling position of pybullet's TinyRenderer (see rpo_framework.perception).
 TINY_PIXEL_OFFSET = (0.0, 1.0)
 
-
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
-_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
 
 
 @hookimpl
@@ -128,18 +118,8 @@ def rpo_register_backends():
 # ------------------------------------------------------------------------------- helpers
 
 
-def _urdf_text() -> str:
-    return resources.files("rpo_framework").joinpath("assets", robot_config()["urdf"]).read_text()
-
-
-def _kinematic_urdf(text: str) -> str:
-    """The robot with its palm and gel joints fixed at 0 (the query world's copy)."""
-    cfg = robot_config()["compliance"]["joints"]
-    for name in [*cfg["left"], *cfg["right"]]:
-        text, n = re.subn(rf'(<joint name="{name}" type=)"prismatic"', r'\1"fixed"', text)
-        if n != 1:
-            raise RuntimeError(f"robot description has no prismatic joint {name!r}")
-    return text
+_urdf_text, _kinematic_urdf = urdf_text, kinematic_urdf
+_ArmChain, _arm_chain = ArmChain, arm_chain  # the IK now lives in _common (shared with sapien)
 
 
 def _pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
@@ -306,22 +286,18 @@ class _World:
 
     def _add_box_surface(self, s: Any) -> list[int]:
         c = self.cid
-        sx, sy, th = s.size
-        R = rpy_to_matrix([0.0, 0.0, math.radians(s.yaw_deg)])
-        top = np.asarray(s.top, float)
-        quat = matrix_to_quat(R).tolist()
-        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, th / 2], physicsClientId=c)
+        T_top, half, leg_boxes = box_surface_geometry(s)
+        top = T_top[:3, 3]
+        quat = matrix_to_quat(T_top[:3, :3]).tolist()
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
         vis = -1 if self.kinematic else pb.createVisualShape(
-            pb.GEOM_BOX, halfExtents=[sx / 2, sy / 2, th / 2], rgbaColor=[0.55, 0.42, 0.3, 1.0], physicsClientId=c)
-        body = pb.createMultiBody(0.0, col, vis, (top - [0, 0, th / 2]).tolist(), quat, physicsClientId=c)
+            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.42, 0.3, 1.0], physicsClientId=c)
+        body = pb.createMultiBody(0.0, col, vis, (top - [0, 0, half[2]]).tolist(), quat, physicsClientId=c)
         pb.changeDynamics(body, -1, lateralFriction=s.friction, physicsClientId=c)
         bodies = [body]
-        bottom = top[2] - th
-        if s.legs and bottom > TABLE_TOP_Z + 1e-3:
-            h = bottom - TABLE_TOP_Z
-            hx, hy = sx / 2 - LEG_INSET - LEG_SIZE / 2, sy / 2 - LEG_INSET - LEG_SIZE / 2
-            offsets = [[ox, oy, -th - h / 2] for ox in (-hx, hx) for oy in (-hy, hy)]
-            he = [LEG_SIZE / 2, LEG_SIZE / 2, h / 2]
+        if leg_boxes:
+            offsets = [o for o, _ in leg_boxes]
+            he = leg_boxes[0][1]
             cols = pb.createCollisionShapeArray([pb.GEOM_BOX] * 4, halfExtents=[he] * 4,
                                                 collisionFramePositions=offsets, physicsClientId=c)
             lvis = -1 if self.kinematic else pb.createVisualShapeArray(
@@ -339,7 +315,7 @@ class _World:
         spec, shape = task.object, task.object.shape
         color = list(spec.color)
         visual = not self.kinematic
-        com = np.zeros(3)
+        com = object_com(spec)
         vis = -1
         if isinstance(shape, Cuboid):
             he = [v / 2 for v in shape.size]
@@ -353,7 +329,6 @@ class _World:
                                            rgbaColor=color, physicsClientId=c)
         elif isinstance(shape, (Bottle, MeshShape)):
             mesh = spec.mesh
-            com = np.asarray(mesh.center_mass if mesh.is_volume else mesh.bounds.mean(axis=0), float)
             if object_file is not None:  # convex decomposition: an .obj of convex parts
                 col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(object_file), physicsClientId=c)
             else:  # pybullet takes the convex hull of the vertices
@@ -415,171 +390,27 @@ def _close_world(cid: int, serial: int) -> None:
         pass
 
 
-# ------------------------------------------------------------------------ numerical IK
-
-
-class _ArmChain:
-    """Numerical IK of one 7-DOF arm, in numpy, from the robot description's joint origins.
-
-    pybullet's own ``calculateInverseKinematics`` was measured unfit here: with null-space
-    limits it reached 0 of 30 known-reachable palm-down poses, without them it needs ~20
-    re-solves (6 ms) and still misses a quarter. This solver runs damped least squares on
-    a batch of seeds at once (forward kinematics and Jacobian for all of them in a few
-    array operations), clamps to the joint limits after every step, and draws its restart
-    seeds from a fixed library of configurations whose tips lie over the table, nearest to
-    the target pose first. Results are verified with pybullet's own forward kinematics.
-    """
-
-    def __init__(self, urdf_text: str, joint_names: Sequence[str], tip_link: str, lower: np.ndarray,
-                 upper: np.ndarray, library_seed: int = 7, library_size: int = 6000):
-        joints = {}
-        for j in ET.fromstring(urdf_text).findall("joint"):
-            o = j.find("origin")
-            xyz = [float(v) for v in o.get("xyz", "0 0 0").split()] if o is not None else [0.0] * 3
-            rpy = [float(v) for v in o.get("rpy", "0 0 0").split()] if o is not None else [0.0] * 3
-            ax = j.find("axis")
-            joints[j.get("name")] = {"parent": j.find("parent").get("link"), "child": j.find("child").get("link"),
-                                     "T": make_transform(rpy_to_matrix(rpy), xyz),
-                                     "axis": [float(v) for v in ax.get("xyz").split()] if ax is not None else None}
-        by_child = {v["child"]: v for v in joints.values()}
-        for n in joint_names:
-            if not np.allclose(joints[n]["axis"], [0, 0, 1]):
-                raise RuntimeError(f"joint {n}: the IK assumes z joint axes")
-        base, link = np.eye(4), joints[joint_names[0]]["parent"]
-        while link in by_child:  # world -> parent of the first joint
-            base = by_child[link]["T"] @ base
-            link = by_child[link]["parent"]
-        tip, link = np.eye(4), tip_link
-        while link != joints[joint_names[-1]]["child"]:  # last arm link -> tip (palm joint at 0)
-            tip = by_child[link]["T"] @ tip
-            link = by_child[link]["parent"]
-        self.base, self.tip = base, tip
-        self.O = np.stack([joints[n]["T"] for n in joint_names])
-        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
-        rng = np.random.default_rng(library_seed)
-        Q = rng.uniform(self.lower, self.upper, (library_size, 7))
-        T = self.fk(Q)[0]
-        p = T[:, :3, 3]
-        over_table = (p[:, 0] > -0.05) & (p[:, 0] < 0.75) & (np.abs(p[:, 1]) < 0.7) & (p[:, 2] > 0.1) & (p[:, 2] < 0.7)
-        self.lib_q, self.lib_p = Q[over_table], p[over_table]
-        self.lib_R = T[over_table, :3, :3].reshape(-1, 9)
-
-    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Batched FK: ``q`` (B, 7) -> tip poses (B, 4, 4), joint origins and z axes (B, 7, 3)."""
-        q = np.atleast_2d(np.asarray(q, float))
-        c, s = np.cos(q)[..., None], np.sin(q)[..., None]
-        M = np.empty((len(q), 7, 4, 4))  # origin_i @ Rz(q_i)
-        M[...] = self.O
-        M[..., :, 0] = c * self.O[:, :, 0] + s * self.O[:, :, 1]
-        M[..., :, 1] = c * self.O[:, :, 1] - s * self.O[:, :, 0]
-        F = np.empty((len(q), 7, 4, 4))  # joint frames in the world
-        T = self.base
-        for i in range(7):
-            T = F[:, i] = T @ M[:, i]
-        return T @ self.tip, F[:, :, :3, 3], F[:, :, :3, 2]
-
-    def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Tip poses (B, 4, 4) and geometric Jacobians (B, 6, 7), world frame, linear rows
-        first, for ``q`` (B, 7)."""
-        T, P, Z = self.fk(q)
-        J = np.empty((len(T), 6, 7))
-        J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, T[:, None, :3, 3] - P)  # z_i x (p - p_i)
-        J[:, 3:] = np.transpose(Z, (0, 2, 1))
-        return T, J
-
-    def nearest_seeds(self, T: np.ndarray, k: int) -> np.ndarray:
-        """The ``k`` library configurations whose tip poses are closest to ``T``."""
-        d = (np.linalg.norm(self.lib_p - T[:3, 3], axis=1)
-             + 0.15 * np.linalg.norm(self.lib_R - T[:3, :3].ravel(), axis=1))
-        k = min(k, len(d))
-        idx = np.argpartition(d, k - 1)[:k]
-        return self.lib_q[idx[np.argsort(d[idx], kind="stable")]]
-
-    def solve(self, T: np.ndarray, seeds: np.ndarray, iters: int, patience: int = 8, lam: float = 0.005,
-              tol_p: float = 1e-4, tol_r: float = 1e-3, max_step: float = 0.8) -> np.ndarray:
-        """Damped least squares from every seed (B, 7) at once.
-
-        Converged seeds (0.1 mm, 0.06 deg) stop moving; the others go on for at most
-        ``patience`` iterations after the first convergence (or ``iters`` in all).
-        Returns the converged configurations (K, 7) in seed order, K >= 0.
-        """
-        q = np.array(seeds, float)
-        done = np.zeros(len(q), bool)
-        damp = np.eye(6) * lam ** 2
-        pt, Rt = T[:3, 3], T[:3, :3]
-        left = iters
-        for _ in range(iters + 1):
-            Tq, P, Z = self.fk(q)
-            p = Tq[:, :3, 3]
-            ep = pt - p
-            Re = Rt @ np.transpose(Tq[:, :3, :3], (0, 2, 1))
-            ang = np.arccos(np.clip((Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) / 2, -1.0, 1.0))
-            done |= (np.einsum("ij,ij->i", ep, ep) < tol_p ** 2) & (ang < tol_r)
-            if done.any():
-                left = min(left, patience)
-            if done.all() or left <= 0:
-                break
-            left -= 1
-            v = np.stack([Re[:, 2, 1] - Re[:, 1, 2], Re[:, 0, 2] - Re[:, 2, 0], Re[:, 1, 0] - Re[:, 0, 1]], axis=1)
-            sn = np.sin(ang)
-            er = v * np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
-            for b in np.nonzero(ang > np.pi - 1e-3)[0]:  # axis of a half-turn from the symmetric part
-                er[b] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
-            J = np.empty((len(q), 6, 7))
-            J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, p[:, None, :] - P)  # z_i x (p - p_i)
-            J[:, 3:] = np.transpose(Z, (0, 2, 1))
-            Jt = np.transpose(J, (0, 2, 1))
-            x = np.linalg.solve(J @ Jt + damp, np.concatenate([ep, er], axis=1)[..., None])
-            dq = (Jt @ x)[..., 0]
-            m = np.abs(dq).max(axis=1, keepdims=True)
-            dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))
-            dq[done] = 0.0
-            q = np.clip(q + dq, self.lower, self.upper)
-        return q[done]
-
-
-@functools.lru_cache(maxsize=None)
-def _arm_chain(arm: str) -> "_ArmChain":
-    """The (immutable) IK solver of one arm, built once per process."""
-    cfg = robot_config()
-    names = cfg["arm_joint_order"][arm]
-    text = _urdf_text()
-    limits = {j.get("name"): j.find("limit") for j in ET.fromstring(text).findall("joint")}
-    lower = np.array([float(limits[n].get("lower")) for n in names])
-    upper = np.array([float(limits[n].get("upper")) for n in names])
-    return _ArmChain(text, names, cfg["links"]["tip"][arm], lower, upper)
-
-
 # --------------------------------------------------------------------------------- robot
 
 
-class PybulletRobot(Robot):
+class PybulletRobot(ChainRobot):
     """Kinematics and collision queries, answered in the backend's query world.
 
     Configurations are ``(14,)``: left arm then right arm, each in ``arm_joint_order``.
-    Every query leaves the physics world untouched.
+    Every query leaves the physics world untouched. IK, Jacobians, path checks and transit
+    planning are :class:`~rpo_plugins.backends._common.ChainRobot`'s; this class gives
+    them pybullet's FK and contacts.
     """
 
     def __init__(self, backend: "PybulletBackend"):
-        self._backend = backend
-        self._w: _World = backend._kin
-        w = self._w
-        self._lower = np.array([w.limits[j][0] for j in w.all_arm_joints], float)
-        self._upper = np.array([w.limits[j][1] for j in w.all_arm_joints], float)
-        home = robot_config()["home_configuration"]
-        self._home = np.array([*home["left"], *home["right"]], float)
-        self._chains = {arm: _arm_chain(arm) for arm in ARM_NAMES}
-        self._object_override: np.ndarray | None = None
+        w = backend._kin
+        super().__init__(backend, [w.limits[j][0] for j in w.all_arm_joints],
+                         [w.limits[j][1] for j in w.all_arm_joints])
+        self._w: _World = w
         self._object_synced: tuple | None = None
         self._current_arm: dict[str, np.ndarray | None] = {arm: None for arm in ARM_NAMES}
 
     # ------------------------------------------------------------------ basics
-
-    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._lower.copy(), self._upper.copy()
-
-    def home(self) -> np.ndarray:
-        return self._home.copy()
 
     def _set_arm(self, arm: str, q7: np.ndarray) -> None:
         q7 = np.asarray(q7, float)
@@ -590,9 +421,7 @@ class PybulletRobot(Robot):
         self._current_arm[arm] = q7.copy()
 
     def _set_q(self, q: np.ndarray) -> None:
-        q = np.asarray(q, float)
-        if q.shape != (14,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"a configuration has 14 finite joint values (left 7, right 7), got {q!r}")
+        q = self._check_q(q)
         self._set_arm("left", q[:7])
         self._set_arm("right", q[7:])
 
@@ -601,11 +430,6 @@ class PybulletRobot(Robot):
         self._check_arm(arm)
         self._set_arm(arm, np.asarray(q_arm, float).reshape(7))
         return self._w.link_pose(self._w.tip_link[arm])
-
-    def jacobian(self, arm: str, q_arm: np.ndarray) -> np.ndarray:
-        """Geometric Jacobian (6, 7) of the tip at ``q_arm``: world frame, linear rows first."""
-        self._check_arm(arm)
-        return self._chains[arm].jacobian(np.asarray(q_arm, float).reshape(1, 7))[1][0]
 
     def compliance_travel(self, arm: str) -> float:
         """How far (m) the palm gives way along its normal before it is rigid: the summed
@@ -619,72 +443,7 @@ class PybulletRobot(Robot):
         self._set_q(q)
         return self._w.link_pose(self._w.link_index[link])
 
-    # ------------------------------------------------------------------ IK
-
-    def ik(self, arm: str, T_tip: np.ndarray, seed: np.ndarray | None = None, *, restarts: int = 8,
-           avoid_collisions: bool = False, q_other: np.ndarray | None = None,
-           allow: Sequence[tuple[str, str]] = (), check_object: bool = True) -> np.ndarray | None:
-        """Joint values (7,) putting ``yumi_tip_<arm>`` at ``T_tip``, or ``None``.
-
-        Damped least squares (:class:`_ArmChain`) from ``seed`` (default: home), so that
-        consecutive cartesian waypoints seeded with the previous solution give continuous
-        joint paths. If that does not converge, ``restarts`` library seeds nearest to the
-        target (plus home) are solved together and the converged solution closest to the
-        seed wins (``restarts=0``: only the seed). Solutions are within the joint limits
-        and verified by pybullet FK to 2 mm / 2 deg; anything else gives ``None``.
-
-        With ``avoid_collisions`` only solutions for which :meth:`in_collision` (the other
-        arm at ``q_other``, default home; ``allow``, ``check_object``) reports nothing are
-        returned; otherwise collisions are not checked.
-        """
-        self._check_arm(arm)
-        T_tip = np.asarray(T_tip, float)
-        if T_tip.shape != (4, 4) or not np.all(np.isfinite(T_tip)):
-            raise ValueError("ik: T_tip must be a finite 4x4 transform")
-        sl = self.arm_slice(arm)
-        chain = self._chains[arm]
-        ref = self._home[sl] if seed is None else np.clip(np.asarray(seed, float).reshape(7), self._lower[sl],
-                                                            self._upper[sl])
-        if avoid_collisions:
-            full = self._home.copy()
-            if q_other is not None:
-                other = slice(7, 14) if arm == "left" else slice(0, 7)
-                full[other] = np.asarray(q_other, float).reshape(7)
-        if seed is None and restarts > 0:  # home and the two library seeds nearest to the target
-            near = chain.nearest_seeds(T_tip, restarts + 2)
-            stages = [(np.vstack([ref, near[:2]]), 25), (near[2:], 60)]
-        else:
-            stages = [(ref[None], 25)]
-            if restarts > 0:
-                stages.append((np.vstack([chain.nearest_seeds(T_tip, restarts), self._home[sl][None]]), 60))
-        for seeds, iters in stages:
-            sols = chain.solve(T_tip, seeds, iters)
-            for q in sols[np.argsort(np.abs(sols - ref).sum(axis=1), kind="stable")]:
-                if not self._verify(arm, q, T_tip):
-                    continue
-                if avoid_collisions:
-                    full[sl] = q
-                    if self.in_collision(full, allow, check_object):
-                        continue
-                return q
-        return None
-
-    def _verify(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
-        cm, deg = pose_error(self.fk(arm, q7), T_tip)
-        return cm <= IK_TOL_M * 100 and deg <= IK_TOL_DEG
-
     # ------------------------------------------------------------------ collisions
-
-    @contextmanager
-    def object_at(self, T: np.ndarray) -> Iterator[None]:
-        """Within the block, collision queries see the object at world pose ``T`` (e.g. a
-        predicted pose after a skill) instead of its simulated pose."""
-        prev = self._object_override
-        self._object_override = np.asarray(T, float).copy()
-        try:
-            yield
-        finally:
-            self._object_override = prev
 
     def _sync_object(self) -> None:
         if self._object_override is not None:
@@ -696,10 +455,6 @@ class PybulletRobot(Robot):
             self._w.set_object_pose(T)
             self._object_synced = key
 
-    @staticmethod
-    def _allowed(allow: Sequence[tuple[str, str]]) -> frozenset:
-        return frozenset(frozenset(p) for p in allow)
-
     def _contacts(self, allowed: frozenset, check_object: bool, first_only: bool) -> list[tuple[str, str]]:
         w = self._w
         pb.performCollisionDetection(physicsClientId=w.cid)
@@ -708,95 +463,13 @@ class PybulletRobot(Robot):
         for cp in pb.getContactPoints(bodyA=w.robot, physicsClientId=w.cid):
             if cp[8] >= -COLLISION_TOLERANCE:
                 continue
-            a = name_of.get((cp[1], cp[3]))
-            b = name_of.get((cp[2], cp[4]))
-            if a is None or b is None:
+            pair = robot_pair(name_of.get((cp[1], cp[3])), name_of.get((cp[2], cp[4])), allowed, check_object)
+            if pair is None:
                 continue
-            if not (a.startswith(("arm_", "palm_")) or b.startswith(("arm_", "palm_"))):
-                continue  # not a robot collision (object on the table, body vs surfaces)
-            if not check_object and (a == "object" or b == "object"):
-                continue
-            pair = frozenset((a, b))
-            if pair in allowed:
-                continue
-            found.append(tuple(sorted((a, b))))
+            found.append(pair)
             if first_only:
                 break
         return found
-
-    def in_collision(self, q: np.ndarray, allow: Sequence[tuple[str, str]] = (),
-                     check_object: bool = True) -> CollisionReport:
-        """Collisions at ``q`` (14,): arms and palms against the table, surfaces, object,
-        robot body and each other. ``allow`` lists unordered name pairs that may touch."""
-        self._sync_object()
-        self._set_q(q)
-        pairs = self._contacts(self._allowed(allow), check_object, first_only=False)
-        pairs = sorted(set(pairs))
-        return CollisionReport(bool(pairs), pairs)
-
-    def _collides(self, q: np.ndarray, allowed: frozenset, check_object: bool) -> list[tuple[str, str]]:
-        self._set_q(q)
-        return self._contacts(allowed, check_object, first_only=True)
-
-    def path_in_collision(self, path: np.ndarray, allow: Sequence[tuple[str, str]] = (),
-                          check_object: bool = True, max_step: float = 0.05) -> CollisionReport:
-        """Check ``path`` (T, 14) at waypoints interpolated at most ``max_step`` rad apart
-        per joint; reports the pairs at the first colliding configuration."""
-        path = np.atleast_2d(np.asarray(path, float))
-        if path.ndim != 2 or path.shape[1] != 14 or not np.all(np.isfinite(path)):
-            raise ValueError(f"a joint path has shape (T, 14) and finite values, got shape {path.shape}")
-        self._sync_object()
-        allowed = self._allowed(allow)
-        for q in interpolate_path(path, max_step):
-            pairs = self._collides(q, allowed, check_object)
-            if pairs:
-                return self.in_collision(q, allow, check_object)
-        return CollisionReport(False, [])
-
-    def plan_transit(self, arm: str, q_start: np.ndarray, q_goal: np.ndarray, timeout: float = 2.0,
-                     check_object: bool = True, *, allow: Sequence[tuple[str, str]] = (),
-                     seed: int | None = None, simplify: bool = True) -> np.ndarray | None:
-        """Collision-free path (T, 14) moving only ``arm`` from ``q_start`` to ``q_goal``.
-
-        The other arm stays at its values in ``q_start`` (``q_goal``'s must match them).
-        Tries the straight joint-space line first, then OMPL RRTConnect + simplification
-        seeded from the backend's planning generator (``reset(seed)``) unless ``seed`` is
-        given. The result passes :meth:`path_in_collision` at 0.05 rad; ``None`` if the
-        endpoints collide or nothing is found within ``timeout`` seconds.
-        """
-        self._check_arm(arm)
-        q_start = np.asarray(q_start, float).reshape(14)
-        q_goal = np.asarray(q_goal, float).reshape(14)
-        sl = self.arm_slice(arm)
-        other = slice(7, 14) if arm == "left" else slice(0, 7)
-        if not np.allclose(q_start[other], q_goal[other], atol=1e-9):
-            raise ValueError(f"plan_transit({arm!r}): the other arm must not move between q_start and q_goal")
-        self._sync_object()
-        allowed = self._allowed(allow)
-        base = q_start.copy()
-        if not self.path_in_collision(np.stack([q_start, q_goal]), allow, check_object):
-            return np.stack([q_start, q_goal])
-
-        def valid(q7: np.ndarray) -> bool:
-            base[sl] = q7
-            return not self._collides(base, allowed, check_object)
-
-        if seed is None:
-            seed = int(self._backend._plan_rng.integers(0, 2**31 - 1))
-        sub = plan_joint_path(valid, q_start[sl], q_goal[sl], self._lower[sl], self._upper[sl],
-                              timeout=timeout, seed=seed, simplify=simplify)
-        if sub is None:
-            return None
-        path = np.repeat(q_start[None], len(sub), axis=0)
-        path[:, sl] = sub
-        if self.path_in_collision(path, allow, check_object):
-            return None
-        return path
-
-    @staticmethod
-    def _check_arm(arm: str) -> None:
-        if arm not in ARM_NAMES:
-            raise ValueError(f"unknown arm {arm!r}; arms are 'left' and 'right'")
 
 
 # ------------------------------------------------------------------------------- backend
@@ -1013,30 +686,10 @@ class PybulletBackend(Backend):
         arms end more than ``TRACK_TOL`` rad off the final waypoint.
         """
         w = self._require()
-        q = np.asarray(trajectory.q, float)
-        if q.ndim != 2 or q.shape[1] != 14 or len(q) == 0 or not np.all(np.isfinite(q)):
-            raise ValueError(f"a JointTrajectory needs finite q of shape (T, 14), got {q.shape}")
-        dt = float(trajectory.dt)
-        if not dt > 0:
-            raise ValueError("JointTrajectory.dt must be positive")
+        q, dt = check_trajectory(trajectory)
         before = self.object_pose()
-        q_now = self.robot_configuration()
-        times = np.arange(len(q)) * dt
-        gap = float(np.max(np.abs(q[0] - q_now)))
-        if gap > 1e-3:
-            lead = gap / APPROACH_SPEED
-            q = np.vstack([q_now, q])
-            times = np.concatenate([[0.0], times + lead])
-        total = float(times[-1])
-        n = max(1, int(math.ceil(total / self.time_step - 1e-9)))
-        ts = np.minimum(np.arange(1, n + 1) * self.time_step, total)
-        targets = np.stack([np.interp(ts, times, q[:, k]) for k in range(14)], axis=1) if len(q) > 1 \
-            else np.repeat(q[-1:], n, axis=0)
-        if len(q) > 1:
-            seg = np.clip(np.searchsorted(times, ts, side="left") - 1, 0, len(q) - 2)
-            vel = (q[seg + 1] - q[seg]) / np.maximum(np.diff(times)[seg], 1e-12)[:, None]
-        else:
-            vel = np.zeros_like(targets)
+        targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
+        n = len(targets)
         c = w.cid
         for k in range(n):
             self._command(targets[k], vel[k])
