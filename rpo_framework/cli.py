@@ -1,4 +1,4 @@
-"""The ``rpo`` command line: plugins, validate, plan, run, datagen, train.
+"""The ``rpo`` command line: plugins, validate, plan, run, datagen, train, eval single-step.
 
 Errors a user can cause are printed as one message (no traceback) with exit status 2.
 """
@@ -227,9 +227,50 @@ def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g
               f"(epoch {res.best_epoch}){' — stopped early' if res.stopped_early else ''}; checkpoints in {res.out_dir}/")
 
 
+eval_app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                       help="Benchmarks of the paper's evaluation protocols.")
+app.add_typer(eval_app, name="eval")
+
+
+@eval_app.command("single-step")
+def eval_single_step(
+        skill: str = typer.Option(..., help="Skill to evaluate (e.g. pull_right, push_right, grasp_reorient)."),
+        sampler: Optional[List[str]] = typer.Option(None, "--sampler", help="Sampler plugin(s): NAME[,NAME...] (repeatable)."),
+        ablation: Optional[List[str]] = typer.Option(None, "--ablation", help="Ablation file(s) (tasks/ablations/*.yaml): FILE[,FILE...] (repeatable)."),
+        set_: Optional[List[str]] = typer.Option(None, "--set", help="Override a sampler setting: key=value for every sampler, or SAMPLER.key=value (SAMPLER: a plugin name or an ablation file's stem); repeatable."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
+        workers: int = typer.Option(2, help="Worker processes (results do not depend on it)."),
+        objects: int = typer.Option(19, help="Novel cuboids."),
+        poses: int = typer.Option(6, help="Random stable start poses per cuboid."),
+        attempts: int = typer.Option(15, help="Proposals per trial; success needs a feasible one among them."),
+        out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/single-step-<skill>-<time>/)."),
+        seed: int = typer.Option(0, help="Benchmark seed: the cuboids, start poses and sampler draws."),
+        backend: str = typer.Option("pybullet", help="Backend plugin to simulate with.")) -> None:
+    """The paper's single-step protocol: success rate, errors, contact kept, feasible within 15; CSV and bar charts."""
+    from .evaluation.single_step import single_step_command, summary_table, to_json
+
+    kwargs = dict(objects=objects, poses=poses, attempts=attempts, seed=seed, workers=workers, backend=backend,
+                  out_dir=out_dir)
+    if as_json:
+        with _stdout_to_stderr():
+            summary = single_step_command(skill, sampler, ablation, set_ or [], console=err, **kwargs)
+        typer.echo(to_json(summary))
+        return
+    summary = single_step_command(skill, sampler, ablation, set_ or [], console=out, **kwargs)
+    out.print(summary_table(skill, summary["samplers"], objects * poses, attempts))
+    crashed = sum(r["crashed"] for r in summary["samplers"])
+    if crashed:
+        err.print(f"[yellow]warning:[/] {crashed} trials raised errors (counted as failures), e.g. {summary['crashed_example']}")
+    files = summary["files"]
+    out.print(f"per-trial results: {files['csv']}; charts: {files['success_png']}, {files['breakdown_png']}; "
+              f"wall time {summary['wall_s']:.0f} s")
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
-        app(args=argv, standalone_mode=False)
+        # without standalone mode click returns a command's exit code (a typer.Exit it
+        # caught) instead of raising it
+        rc = app(args=argv, standalone_mode=False)
     except RpoError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return RpoError.exit_code
@@ -249,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(exc, click.exceptions.Abort):
             return 1
         raise
-    return 0
+    return rc if isinstance(rc, int) else 0
 
 
 if __name__ == "__main__":

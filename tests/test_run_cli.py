@@ -64,3 +64,11 @@ def test_shipped_task_succeeds(tmp_path, task):
     assert {"plan.json", "stats.json", "scene_0_before.png"} <= files
     assert sum(f.startswith("plan_") and f.endswith(".png") for f in files) == len(skeleton)
     assert sum(f.startswith("scene_") for f in files) == len(skeleton) + 1
+
+
+def test_failed_run_exits_1(tmp_path):
+    """No plan within the budget: a report, no traceback, and exit status 1 (not 0)."""
+    r = rpo("run", "tasks/grasp_pull.yaml", "--json", "--set", "planner.timeout_s=0.001", "--out", str(tmp_path / "o"))
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert json.loads(r.stdout)["success"] is False
+    assert "Traceback" not in r.stderr

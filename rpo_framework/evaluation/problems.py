@@ -72,3 +72,17 @@ def random_problem(skeleton: str, seed: int) -> Problem:
     goal = {"surface": "table", "xy": _in(goal_region, rng), "yaw_deg": float(rng.uniform(-90, 90)),
             "rpy_deg": list(FACE_DOWN_RPY[face1])}
     return Problem(skeleton, size, start, goal, seed)
+
+
+#: First entropy word of the single-step benchmark's random streams. The training cuboids
+#: of ``rpo datagen`` come from ``default_rng([7, object_id])``; every stream here starts
+#: with this different word and has more words, so no evaluation draw repeats a training one.
+SINGLE_STEP_STREAM = 1919
+
+
+def novel_cuboid(seed: int, index: int) -> list[float]:
+    """Side lengths (m) of evaluation cuboid ``index`` of benchmark ``seed``: uniform in
+    :data:`SIZE_RANGE`, from a stream distinct from the training objects' (see
+    :data:`SINGLE_STEP_STREAM`); the same for any number of objects asked for."""
+    rng = np.random.default_rng([SINGLE_STEP_STREAM, int(seed), int(index)])
+    return [round(float(s), 4) for s in rng.uniform(*SIZE_RANGE, 3)]
