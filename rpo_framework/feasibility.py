@@ -59,7 +59,7 @@ Pair = tuple[str, str]
 
 #: IK solutions with a joint closer than this (rad) to a limit are tried last: a path
 #: starting there can hardly move.
-LIMIT_SAFETY = 0.1
+LIMIT_SAFETY = 0.3
 
 
 def palm_name(arm: str) -> str:
@@ -262,7 +262,8 @@ class ArmModel:
     robot's IK.
     """
 
-    def __init__(self, S: np.ndarray, M: np.ndarray, lower: np.ndarray, upper: np.ndarray, n_seeds: int = 31):
+    def __init__(self, S: np.ndarray, M: np.ndarray, lower: np.ndarray, upper: np.ndarray, n_seeds: int = 31,
+                 library_size: int = 4096):
         self.S, self.M = np.asarray(S, float), np.asarray(M, float)
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self.n = len(self.S)
@@ -272,6 +273,20 @@ class ArmModel:
         mid = (self.lower + self.upper) / 2
         span = (self.upper - self.lower) / 2
         self.spread_seeds = np.clip(mid + span * rng.uniform(-0.9, 0.9, (n_seeds, self.n)), self.lower, self.upper)
+        # a library of configurations and their tip poses: seeds near a target pose converge
+        # in a few iterations (random seeds rarely do)
+        self.lib_q = np.clip(mid + span * rng.uniform(-0.95, 0.95, (library_size, self.n)), self.lower, self.upper)
+        T_lib = np.concatenate([self.fk(self.lib_q[i:i + 512]) for i in range(0, library_size, 512)])
+        self.lib_p, self.lib_R = T_lib[:, :3, 3], T_lib[:, :3, :3].reshape(-1, 9)
+
+    def nearest_seeds(self, T: np.ndarray, k: int) -> np.ndarray:
+        """The ``k`` library configurations whose tip poses are nearest to ``T`` (position
+        in metres plus 0.1 times the Frobenius distance of the rotations)."""
+        T = np.asarray(T, float)
+        d = np.linalg.norm(self.lib_p - T[:3, 3], axis=1) + 0.1 * np.linalg.norm(self.lib_R - T[:3, :3].ravel(), axis=1)
+        k = min(k, len(d))
+        idx = np.argpartition(d, k - 1)[:k]
+        return self.lib_q[idx[np.argsort(d[idx], kind="stable")]]
 
     @classmethod
     def identify(cls, robot: Robot, arm: str, tol: float = 1e-5) -> "ArmModel | None":
@@ -394,6 +409,10 @@ def arm_model(robot: Robot, arm: str) -> ArmModel | None:
     return models[arm]
 
 
+#: Library seeds (nearest to the target pose) of the global IK in :func:`ik_candidates`.
+N_LIBRARY_SEEDS = 40
+
+
 def ik_candidates(robot: Robot, arm: str, T: np.ndarray, seed: np.ndarray,
                   max_candidates: int = 8) -> Iterator[np.ndarray]:
     """Distinct IK solutions of ``arm`` at ``T``, nearest to ``seed`` first, found globally.
@@ -421,7 +440,7 @@ def ik_candidates(robot: Robot, arm: str, T: np.ndarray, seed: np.ndarray,
             found.append(local)
             yield local
     if model is not None:
-        for guess in model.ik(T, np.vstack([seed, model.spread_seeds])):
+        for guess in model.ik(T, np.vstack([seed, model.nearest_seeds(T, N_LIBRARY_SEEDS)])):
             if len(found) >= max_candidates:
                 return
             if not new(guess):

@@ -26,7 +26,8 @@ Per skill (``n`` independent proposals per call):
   the world y axis), a 90 degree turn about it putting another face down, a random yaw and
   a place position in ``place_region``; the palms on antipodal points of the two faces
   (left palm on the +y face, offsets up to ``grasp_inset`` of the half sizes), each palm's
-  front within ``front_max_deg`` of straight down at the start *and* at the goal; palms
+  front within ``front_max_deg`` of ``front_axis`` (down, tilted towards the robot) at the
+  start *and* at the goal; palms
   whose lowest corner would come within ``palm_clearance`` of the surface at either end
   are redrawn.
 * ``pick_place``: the same grasp (offsets up to ``pick_inset``) keeping the face that is
@@ -48,7 +49,7 @@ from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import lowest_palm_z, palm_frame
+from rpo_framework.palm import PALM_CORNERS, lowest_palm_z, palm_frame
 
 _SETTINGS: dict[str, Any] = {
     "max_translation": 0.12,  # m, pull subgoals
@@ -65,7 +66,11 @@ _SETTINGS: dict[str, Any] = {
     "push_rotation_deg": 10.0,
     "push_tilt_deg": 10.0,  # palm front from straight down
     "push_height_min": 0.03,  # m above the surface for the push contact
-    "front_max_deg": 55.0,  # grasps: largest angle of a palm's front from straight down, start and goal
+    "front_max_deg": 50.0,  # grasps: largest angle of a palm's front from front_axis, start and goal
+    # grasps: preferred direction (world) of the palms' fronts: down and a little towards the
+    # robot, so that the wrists stay above and in front of the palms, clear of the robot's
+    # base (fronts pointing forward put the forearms onto it: 3x fewer feasible grasps)
+    "front_axis": [-0.4, 0.0, -1.0],
     "palm_clearance": 0.005,  # m, grasps: lowest palm corner above the surface
     "place_region": [[0.30, 0.45], [-0.10, 0.10]],  # grasp-reorient placement, x and y ranges
     "place_yaw_deg": 30.0,
@@ -295,25 +300,32 @@ class OracleSampler(Sampler):
         u, v = box.R[:, others[0]], box.R[:, others[1]]
         R_rel = T_o[:3, :3]
         min_down = np.cos(np.radians(s["front_max_deg"]))
+        pref = np.asarray(s["front_axis"], float)
+        pref = pref / np.linalg.norm(pref)
         T_pc = {}
         inset = "grasp_inset" if reorient else "pick_inset"
+        k = s[inset]
+        corners = PALM_CORNERS
         for arm, sg in (("left", left_sign), ("right", -left_sign)):
             n, c = box.face(axis, sg)
-            for _ in range(s["attempts"]):
-                offset = self._offset(rng, box, others, inset)
-                ang = rng.uniform(-np.pi, np.pi)
-                front = np.cos(ang) * u + np.sin(ang) * v  # in the face's plane
-                if -front[2] < min_down or -(R_rel @ front)[2] < min_down:
-                    continue
-                T = make_transform(palm_frame(n, front), c + offset)
-                if lowest_palm_z(T) < surf_from.top_z + s["palm_clearance"]:
-                    continue
-                if lowest_palm_z(T_o @ T) < surf_to.top_z + s["palm_clearance"]:
-                    continue
-                T_pc[arm] = T
-                break
-            else:
+            m = int(s["attempts"])  # all draws at once; the first that passes wins
+            offs = (rng.uniform(-k, k, (m, 2)) * box.half[list(others)]) @ np.stack([u, v])
+            ang = rng.uniform(-np.pi, np.pi, m)
+            fronts = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v  # in the face's plane
+            ok = (fronts @ pref >= min_down) & ((fronts @ R_rel.T) @ pref >= min_down)
+            # palm corners at each draw: tip frame [x, y, z] = [y x z, n, front]
+            xs = np.cross(n, fronts)
+            P = c + offs  # (m, 3)
+            world = P[:, None, :] + corners[None, :, 0:1] * xs[:, None] + corners[None, :, 1:2] * n \
+                + corners[None, :, 2:3] * fronts[:, None]
+            ok &= world[..., 2].min(axis=1) >= surf_from.top_z + s["palm_clearance"]
+            moved = world @ R_rel.T + T_o[:3, 3]
+            ok &= moved[..., 2].min(axis=1) >= surf_to.top_z + s["palm_clearance"]
+            hits = np.flatnonzero(ok)
+            if len(hits) == 0:
                 return None
+            i = int(hits[0])
+            T_pc[arm] = make_transform(palm_frame(n, fronts[i]), P[i])
         # antipodal: both contacts on one line along the grasp axis (the right palm's point
         # is the left one's, moved through the object)
         p_left = T_pc["left"][:3, 3]

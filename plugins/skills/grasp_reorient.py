@@ -11,8 +11,9 @@ let go.
 
 ``params.T_pc`` holds ``"left"`` and ``"right"``: the left palm on the face whose outward
 normal points to the robot's left (+y), the right palm on the antipodal face, each front
-pointing down-ish at the start *and* after the rotation (within about 55 degrees of
-straight down, so the wrists stay above the palms), high enough on the faces that the pads'
+pointing down-ish at the start *and* after the rotation (the oracle keeps them within 50
+degrees of a direction tilted from straight down towards the robot, so the wrists stay
+above the palms and clear of the robot's base), high enough on the faces that the pads'
 lower corners clear the surface at both ends. With this robot model a 90 degree turn is
 feasible for only a few percent of such contacts (wrist limits and singularities during the
 turn); FeasibleMotion finds those.
