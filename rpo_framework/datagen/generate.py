@@ -44,6 +44,12 @@ START_REGIONS = {
     "grasp_reorient": ((0.32, 0.42), (-0.08, 0.08)),
     "pick_place": ((0.30, 0.45), (-0.12, 0.12)),
 }
+#: Oracle proposals tried per attempt (scene) before a new object is drawn.
+PROPOSALS_PER_ATTEMPT = {"grasp_reorient": 20}
+#: Skill settings of data generation: the arms do not go home after the release (the next
+#: attempt builds a new scene; the object is measured after it settles, the palms backed
+#: off) and transit moves run at 2 rad/s, which only shortens the free-space motion.
+SKILL_SETTINGS = {"return_home": False, "transit_speed": 2.0}
 SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
 
 
@@ -91,12 +97,14 @@ def contact_mask(points: np.ndarray, T_o: np.ndarray, surface_top_z: float, thre
 
 
 def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, backend_name: str = "pybullet",
-            max_proposals: int = 10) -> tuple[Sample | None, ShardStats]:
+            max_proposals: int | None = None) -> tuple[Sample | None, ShardStats]:
     """One attempt: random start pose, oracle proposals, FeasibleMotion, execution, label."""
     from ..registry import get_registry
     from ..task import parse_task
 
     reg = registry or get_registry()
+    if max_proposals is None:
+        max_proposals = PROPOSALS_PER_ATTEMPT.get(skill_name, 10)
     rng = np.random.default_rng(seed)
     stats = ShardStats(attempts=1)
     task = parse_task({**_task_dict(skill_name, object_id, rng), "backend": backend_name})
@@ -104,7 +112,7 @@ def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, ba
     try:
         backend.build_scene(task)
         backend.reset(seed)
-        skill = reg.create("skill", skill_name)
+        skill = reg.create("skill", skill_name, **SKILL_SETTINGS)
         oracle = reg.create("sampler", "oracle")
         obs = backend.observe()
         cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
@@ -177,6 +185,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
                 break
     name = f"shard-{shard:05d}.npz"
     meta = {"skill": skill, "code_version": __version__, "mask_threshold": MASK_THRESHOLD, "shard": shard,
+            "skill_settings": SKILL_SETTINGS,
             "seed": seed, "attempt_seeds": used, "stats": stats.as_dict()}
     digest = write_shard(Path(out_dir) / name, kept, arms, meta)
     return {"file": name, "shard": shard, "samples": len(kept), "sha256": digest, "stats": stats.as_dict(),
