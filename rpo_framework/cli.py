@@ -210,7 +210,7 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
 def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g. pull_right)."),
           model: str = typer.Option("joint_mask", help="joint_mask | indep_mask | joint_trans | pointnet"),
           data: Path = typer.Option(..., help="Dataset folder made by rpo datagen."),
-          out_dir: Optional[Path] = typer.Option(None, "--out", help="Models folder (default models/)."),
+          out_dir: Optional[Path] = typer.Option(None, "--out", help="Run folder (default models/<model>/<skill>/, where the samplers look)."),
           epochs: int = typer.Option(100, help="Maximum epochs (early stopping on validation loss)."),
           batch_size: int = typer.Option(64, help="Batch size."),
           lr: float = typer.Option(1e-3, help="Adam learning rate."),

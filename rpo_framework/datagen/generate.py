@@ -26,15 +26,13 @@ import numpy as np
 
 from .. import __version__
 from ..errors import RpoError
-from ..geometry import invert, pose_error, transform_points
+from ..geometry import FACE_DOWN_RPY, invert, pose_error, transform_points
 from ..interfaces import CloudState, SampleContext
 from .format import MASK_THRESHOLD, Sample, read_manifest, sha256_of, write_manifest, write_shard
 
 #: Side lengths (m) of the random training cuboids.
 SIZE_RANGE = (0.05, 0.10)
 ATTEMPTS_PER_OBJECT = 8
-#: Body rpy (deg) putting each of a cuboid's six faces down.
-FACE_DOWN_RPY = [(0, 0, 0), (180, 0, 0), (90, 0, 0), (-90, 0, 0), (0, 90, 0), (0, -90, 0)]
 #: Where start poses are drawn (x range, y range) per skill.
 START_REGIONS = {
     "pull_right": ((0.28, 0.50), (-0.30, 0.05)),

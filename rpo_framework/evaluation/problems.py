@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ..geometry import FACE_DOWN_RPY
+
 #: Side lengths of the random cuboids (metres): novel objects for the benchmark.
 SIZE_RANGE = (0.05, 0.09)
 
@@ -20,8 +22,6 @@ SIZE_RANGE = (0.05, 0.09)
 REORIENT_REGION = ((0.33, 0.42), (-0.08, 0.08))
 PULL_REGION = ((0.28, 0.48), (-0.25, 0.1))
 
-#: The six ways a cuboid can rest on the table: body rpy (degrees) putting each face down.
-FACE_DOWN_RPY = [(0, 0, 0), (180, 0, 0), (90, 0, 0), (-90, 0, 0), (0, 90, 0), (0, -90, 0)]
 
 SKELETONS = {
     "PG": ["pull_right", "grasp_reorient"],

@@ -5,8 +5,7 @@ Protocol (paper, "Performance Evaluation on Single-Step Manipulation Tasks", Fig
 :data:`~rpo_framework.evaluation.problems.SIZE_RANGE` from a random stream distinct from
 the training objects' (:func:`~rpo_framework.evaluation.problems.novel_cuboid`), each in
 ``poses`` (6) random stable start poses: a random face down, a random yaw, a position in
-the skill's start region, with the yaw restriction ``rpo datagen`` applies to the skill
-(the training start distribution: only the objects are new). For
+the skill's start region (``rpo datagen``'s: only the objects are new). For
 each trial and sampler the scene is built fresh and observed; the sampler proposes
 ``attempts`` (15) parameter sets in one batched call; they are checked in order with the
 skill's FeasibleMotion and the first feasible one is executed in physics. A trial
@@ -41,6 +40,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from ..geometry import FACE_DOWN_RPY
 from ..errors import RpoError
 from .problems import SINGLE_STEP_STREAM, SIZE_RANGE, novel_cuboid
 from .stats import wilson_interval
@@ -48,8 +48,6 @@ from .stats import wilson_interval
 #: The paper's protocol.
 OBJECTS, POSES, ATTEMPTS = 19, 6, 15
 SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
-#: Body rpy (deg) putting each of a cuboid's six faces down.
-FACE_DOWN_RPY = [(0, 0, 0), (180, 0, 0), (90, 0, 0), (-90, 0, 0), (0, 90, 0), (0, -90, 0)]
 #: Keys an ablation file may have.
 ABLATION_KEYS = {"label", "sampler", "settings", "description"}
 

@@ -18,6 +18,7 @@ from .pointcloud import (
 )
 from .registration import RegistrationResult, icp
 from .se3 import (
+    FACE_DOWN_RPY,
     compose,
     from_pose7,
     geodesic_angle,
@@ -39,6 +40,7 @@ from .se3 import (
 )
 
 __all__ = [
+    "FACE_DOWN_RPY",
     "Plane",
     "RegistrationResult",
     "box_surface_points",

@@ -144,3 +144,8 @@ def pose_error(T_a, T_b) -> tuple[float, float]:
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """Uniformly (Haar) distributed (3,3) rotation drawn from ``rng``."""
     return Rotation.random(None, rng).as_matrix()
+
+
+#: Body roll-pitch-yaw (degrees) putting each of a cuboid's six faces down: its -z, +z,
+#: +y, -y, +x and -x faces, in this order (the stable poses of a box on a plane).
+FACE_DOWN_RPY = [(0, 0, 0), (180, 0, 0), (90, 0, 0), (-90, 0, 0), (0, 90, 0), (0, -90, 0)]

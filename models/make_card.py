@@ -1,0 +1,109 @@
+#!/usr/bin/env python
+"""Write ``models/README.md`` (the model card) from the trained run folders.
+
+Every ``models/<variant>/<skill>/best.json`` (written by ``rpo train``) gives one row:
+the data it was trained on (skill, samples, objects, manifest hash), the epochs, the
+validation losses of the kept weights and the commands that reproduce the file.
+
+    python models/make_card.py [--epochs 30 --patience 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+HEADER = """# Shipped models
+
+Learned skill samplers trained by `rpo train` on data the project generated with
+`rpo datagen` (real skill executions in pybullet, labelled from what happened: see
+`docs/learning.md`). The sampler plugins `gat_cvae` (variants `joint_mask`, `indep_mask`,
+`joint_trans`) and `pointnet_cvae` load `models/<variant>/<skill>/best.json` by default
+(`$RPO_MODELS_DIR` overrides the folder). Each run folder holds the weights (`best.pt`,
+loaded with `torch.load(weights_only=True)`), their card `best.json` (variant,
+hyper-parameters, dataset manifest hash, code version, split, losses), the per-epoch
+losses `history.csv` and their plot `loss.png`.
+
+Left-arm models are trained on the right arm's data mirrored through the x-z plane
+(`rpo train --skill pull_left --data data/pull_right` does it; `docs/learning.md`,
+"Mirror-symmetric skills").
+
+Validation losses are on objects held out of training (split by object, 10%); they are
+the loss terms of `rpo_framework.learning.losses` (positions: MSE in m^2, orientations:
+1 - <q, q_hat>^2, mask: BCE) with the posterior mean as latent.
+
+"""
+
+
+def rows(root: Path) -> list[dict]:
+    out = []
+    for card in sorted(root.glob("*/*/best.json")):
+        c = json.loads(card.read_text())
+        run = card.parent
+        hist = list(csv.DictReader((run / "history.csv").open())) if (run / "history.csv").exists() else []
+        size = sum(p.stat().st_size for p in run.iterdir() if p.name.startswith("best."))
+        m = c.get("metrics", {})
+        out.append({
+            "variant": c["model"]["variant"], "skill": c["skill"], "cls": c["model"]["class"],
+            "params": c.get("parameters"), "size_mb": size / 1e6, "epochs": len(hist), "best": c.get("epoch"),
+            "data": c["dataset"], "m": m, "seconds": sum(float(h.get("seconds", 0) or 0) for h in hist),
+            "folder": run.relative_to(root).as_posix(),
+        })
+    return out
+
+
+def data_name(d: dict) -> str:
+    return d["source_skill"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=30, help="--epochs the runs were trained with")
+    ap.add_argument("--patience", type=int, default=5, help="--patience the runs were trained with")
+    ap.add_argument("--samples", type=int, default=3000, help="--samples of the datagen runs")
+    args = ap.parse_args()
+    rs = rows(HERE)
+    lines = [HEADER, "## Models\n",
+             "| folder | model | skill | data (samples / objects) | epochs (best) | val total | val T_o pos / ori "
+             "| val T_pc pos / ori | val mask | parameters | size |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rs:
+        d, m = r["data"], r["m"]
+        refl = " mirrored" if d.get("reflected") else ""
+        mask = f"{m['val_mask']:.3f}" if m.get("val_mask") else "-"
+        lines.append(
+            f"| `{r['folder']}` | {r['cls']} {r['variant']} | {r['skill']} | {data_name(d)}{refl} "
+            f"({d['samples']} / {d['objects']}) | {r['epochs']} ({r['best']}) | {m.get('val_total', float('nan')):.4f} "
+            f"| {m.get('val_T_o_pos', float('nan')):.2e} / {m.get('val_T_o_ori', float('nan')):.4f} "
+            f"| {m.get('val_T_pc_pos', float('nan')):.2e} / {m.get('val_T_pc_ori', float('nan')):.4f} | {mask} "
+            f"| {r['params']:,} | {r['size_mb']:.1f} MB |")
+    total = sum(r["size_mb"] for r in rs)
+    lines += ["", f"Total size of the weights: {total:.1f} MB.", "", "## Datasets\n",
+              "| dataset | samples | objects | manifest sha256 |", "|---|---|---|---|"]
+    seen = {}
+    for r in rs:
+        d = r["data"]
+        seen[d["source_skill"]] = d
+    for name, d in sorted(seen.items()):
+        lines.append(f"| `data/{name}` | {d['samples']} | {d['objects']} | `{d['manifest_sha256']}` |")
+    lines += ["", "## Reproducing\n", "Data (per skill; about the figures in the issue notes on 2 cores):", "",
+              "```"]
+    for name in sorted(seen):
+        lines.append(f"rpo datagen --skill {name} --samples {args.samples} --out data/{name} --workers 2")
+    lines += ["```", "", "Training (one command per file; it writes `models/<variant>/<skill>/`):", "",
+              "```"]
+    for r in rs:
+        model = "pointnet" if r["cls"].startswith("PointNet") else r["variant"]
+        lines.append(f"OMP_NUM_THREADS=1 rpo train --skill {r['skill']} --model {model} "
+                     f"--data data/{data_name(r['data'])} --epochs {args.epochs} --patience {args.patience}")
+    lines += ["```", "", "Then `python models/make_card.py` rewrites this file.", ""]
+    (HERE / "README.md").write_text("\n".join(lines))
+    print(f"wrote {HERE / 'README.md'} ({len(rs)} models, {total:.1f} MB)")
+
+
+if __name__ == "__main__":
+    main()
