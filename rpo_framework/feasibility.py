@@ -827,6 +827,8 @@ def _track(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarr
     before, or, given ``toward`` (a configuration at the far end), from the joint-space
     interpolation between ``prev`` and ``toward``. Returns ``(W, 14)`` or a reason."""
     W = seg.n_waypoints
+    # a robot's ``ik_local(poses, seeds)``: the local IK of several arms at once
+    many = getattr(robot, "ik_local", None) if len(arms) > 1 else None
     Q = np.repeat(np.asarray(prev, float)[None], W, axis=0)
     idxs = list(range(1, W)) if direction > 0 else list(range(W - 2, -1, -1))
     q_prev = np.asarray(prev, float)
@@ -837,9 +839,11 @@ def _track(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarr
         else:
             seed = q_prev
         q_k = q_prev.copy()
+        if many is not None:  # all arms in one batched solve
+            sols = many({a: seg.palm[a][k] for a in arms}, {a: seed[robot.arm_slice(a)] for a in arms})
         for arm in arms:
             sl = robot.arm_slice(arm)
-            q = _local_ik(robot, arm, seg.palm[arm][k], seed[sl])
+            q = sols[arm] if many is not None else _local_ik(robot, arm, seg.palm[arm][k], seed[sl])
             if q is None:
                 return f"{seg.label}: {arm} waypoint {k}/{W - 1} has no IK solution"
             q_k[sl] = q

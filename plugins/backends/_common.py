@@ -134,17 +134,7 @@ class ArmChain:
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Batched FK: ``q`` (B, 7) -> tip poses (B, 4, 4), joint origins and z axes (B, 7, 3)."""
-        q = np.atleast_2d(np.asarray(q, float))
-        c, s = np.cos(q)[..., None], np.sin(q)[..., None]
-        M = np.empty((len(q), 7, 4, 4))  # origin_i @ Rz(q_i)
-        M[...] = self.O
-        M[..., :, 0] = c * self.O[:, :, 0] + s * self.O[:, :, 1]
-        M[..., :, 1] = c * self.O[:, :, 1] - s * self.O[:, :, 0]
-        F = np.empty((len(q), 7, 4, 4))  # joint frames in the world
-        T = self.base
-        for i in range(7):
-            T = F[:, i] = T @ M[:, i]
-        return T @ self.tip, F[:, :, :3, 3], F[:, :, :3, 2]
+        return _chain_fk(self.O, self.base, self.tip, q)
 
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip poses (B, 4, 4) and geometric Jacobians (B, 6, 7), world frame, linear rows
@@ -171,39 +161,64 @@ class ArmChain:
         ``patience`` iterations after the first convergence (or ``iters`` in all).
         Returns the converged configurations (K, 7) in seed order, K >= 0.
         """
-        q = np.array(seeds, float)
-        done = np.zeros(len(q), bool)
-        damp = np.eye(6) * lam ** 2
-        pt, Rt = T[:3, 3], T[:3, :3]
-        left = iters
-        for _ in range(iters + 1):
-            Tq, P, Z = self.fk(q)
-            p = Tq[:, :3, 3]
-            ep = pt - p
-            Re = Rt @ np.transpose(Tq[:, :3, :3], (0, 2, 1))
-            ang = np.arccos(np.clip((Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) / 2, -1.0, 1.0))
-            done |= (np.einsum("ij,ij->i", ep, ep) < tol_p ** 2) & (ang < tol_r)
-            if done.any():
-                left = min(left, patience)
-            if done.all() or left <= 0:
-                break
-            left -= 1
-            v = np.stack([Re[:, 2, 1] - Re[:, 1, 2], Re[:, 0, 2] - Re[:, 2, 0], Re[:, 1, 0] - Re[:, 0, 1]], axis=1)
-            sn = np.sin(ang)
-            er = v * np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
-            for b in np.nonzero(ang > np.pi - 1e-3)[0]:  # axis of a half-turn from the symmetric part
-                er[b] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
-            J = np.empty((len(q), 6, 7))
-            J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, p[:, None, :] - P)  # z_i x (p - p_i)
-            J[:, 3:] = np.transpose(Z, (0, 2, 1))
-            Jt = np.transpose(J, (0, 2, 1))
-            x = np.linalg.solve(J @ Jt + damp, np.concatenate([ep, er], axis=1)[..., None])
-            dq = (Jt @ x)[..., 0]
-            m = np.abs(dq).max(axis=1, keepdims=True)
-            dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))
-            dq[done] = 0.0
-            q = np.clip(q + dq, self.lower, self.upper)
+        q, done = _dls(self.fk, self.lower, self.upper, T, seeds, iters, patience, lam, tol_p, tol_r, max_step)
         return q[done]
+
+
+def _chain_fk(O: np.ndarray, base: np.ndarray, tip: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, ...]:
+    """FK of serial z-axis chains: joint origins ``O`` (7, 4, 4), base and tip (4, 4), or
+    the same with a leading row axis (one chain per row of ``q``)."""
+    q = np.atleast_2d(np.asarray(q, float))
+    c, s = np.cos(q)[..., None], np.sin(q)[..., None]
+    M = np.empty((len(q), 7, 4, 4))  # origin_i @ Rz(q_i)
+    M[...] = O
+    M[..., :, 0] = c * O[..., 0] + s * O[..., 1]
+    M[..., :, 1] = c * O[..., 1] - s * O[..., 0]
+    F = np.empty((len(q), 7, 4, 4))  # joint frames in the world
+    T = base
+    for i in range(7):
+        T = F[:, i] = T @ M[:, i]
+    return T @ tip, F[:, :, :3, 3], F[:, :, :3, 2]
+
+
+def _dls(fk, lower, upper, T: np.ndarray, seeds: np.ndarray, iters: int, patience: int, lam: float,
+         tol_p: float, tol_r: float, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Batched damped least squares (see :meth:`ArmChain.solve`); ``T`` is one target
+    (4, 4) or one per row (B, 4, 4), ``lower``/``upper`` (7,) or (B, 7). Returns ``q``
+    (B, 7) after the iterations and the mask of the rows that converged."""
+    q = np.array(seeds, float)
+    done = np.zeros(len(q), bool)
+    damp = np.eye(6) * lam ** 2
+    pt, Rt = T[..., :3, 3], T[..., :3, :3]
+    left = iters
+    for _ in range(iters + 1):
+        Tq, P, Z = fk(q)
+        p = Tq[:, :3, 3]
+        ep = pt - p
+        Re = Rt @ np.transpose(Tq[:, :3, :3], (0, 2, 1))
+        ang = np.arccos(np.clip((Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) / 2, -1.0, 1.0))
+        done |= (np.einsum("ij,ij->i", ep, ep) < tol_p ** 2) & (ang < tol_r)
+        if done.any():
+            left = min(left, patience)
+        if done.all() or left <= 0:
+            break
+        left -= 1
+        v = np.stack([Re[:, 2, 1] - Re[:, 1, 2], Re[:, 0, 2] - Re[:, 2, 0], Re[:, 1, 0] - Re[:, 0, 1]], axis=1)
+        sn = np.sin(ang)
+        er = v * np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
+        for b in np.nonzero(ang > np.pi - 1e-3)[0]:  # axis of a half-turn from the symmetric part
+            er[b] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
+        J = np.empty((len(q), 6, 7))
+        J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, p[:, None, :] - P)  # z_i x (p - p_i)
+        J[:, 3:] = np.transpose(Z, (0, 2, 1))
+        Jt = np.transpose(J, (0, 2, 1))
+        x = np.linalg.solve(J @ Jt + damp, np.concatenate([ep, er], axis=1)[..., None])
+        dq = (Jt @ x)[..., 0]
+        m = np.abs(dq).max(axis=1, keepdims=True)
+        dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))
+        dq[done] = 0.0
+        q = np.clip(q + dq, lower, upper)
+    return q, done
 
 
 @functools.lru_cache(maxsize=None)
@@ -344,6 +359,23 @@ class ChainRobot(Robot):
                         continue
                 return q
         return None
+
+    def ik_local(self, poses: dict[str, np.ndarray], seeds: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
+        """``ik(arm, poses[arm], seeds[arm], restarts=0)`` for several arms in one batched
+        solve (the same answers; FeasibleMotion tracks both palms of a bimanual skill with
+        it, one call per waypoint)."""
+        arms = list(poses)
+        for arm in arms:
+            self._check_arm(arm)
+        chains = [self._chains[a] for a in arms]
+        lo = np.stack([self._lower[self.arm_slice(a)] for a in arms])
+        hi = np.stack([self._upper[self.arm_slice(a)] for a in arms])
+        ref = np.clip(np.stack([np.asarray(seeds[a], float).reshape(7) for a in arms]), lo, hi)
+        T = np.stack([np.asarray(poses[a], float) for a in arms])
+        O = np.stack([c.O for c in chains])
+        base, tip = np.stack([c.base for c in chains]), np.stack([c.tip for c in chains])
+        q, done = _dls(lambda x: _chain_fk(O, base, tip, x), lo, hi, T, ref, 25, 25, 0.005, 1e-4, 1e-3, 0.8)
+        return {a: (q[i] if done[i] and self._verify(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
 
     def _verify(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
         cm, deg = pose_error(self.fk(arm, q7), T_tip)
