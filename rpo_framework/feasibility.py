@@ -357,14 +357,18 @@ class ArmModel:
         return np.sqrt(np.maximum(np.linalg.det(J @ np.swapaxes(J, 1, 2)), 0.0))
 
     def ik(self, T: np.ndarray, seeds: np.ndarray, iters: int = 40, extra_iters: int = 6, damping: float = 0.05,
-           max_step: float = 0.3, tol_m: float = 1e-4, tol_rad: float = 1e-3) -> np.ndarray:
+           max_step: float = 0.3, tol_m: float = 1e-4, tol_rad: float = 1e-3,
+           solver: Callable[..., np.ndarray] | None = None) -> np.ndarray:
         """Batched damped-least-squares IK from every row of ``seeds``, clamped to the
         limits. Once a seed converges the others get ``extra_iters`` more iterations.
         Returns the distinct converged solutions ``(K, 7)``, closest to ``seeds[0]``
-        first (``K = 0`` when none converged)."""
+        first (``K = 0`` when none converged). ``solver(T, seeds, iters, patience)``, a
+        robot's own batched solver (``robot.ik_batch``), replaces the model's iterations."""
         seeds = np.clip(np.atleast_2d(np.asarray(seeds, float)), self.lower, self.upper)
-        q = seeds.copy()
         T = np.asarray(T, float)
+        if solver is not None:
+            return self.rank(solver(T, seeds, iters + extra_iters, extra_iters), seeds[0])
+        q = seeds.copy()
         I6 = damping ** 2 * np.eye(6)
         stop_at = iters
         done = np.zeros(len(q), bool)
@@ -381,12 +385,17 @@ class ArmModel:
             dq *= np.minimum(1.0, max_step / np.maximum(np.abs(dq).max(axis=1, keepdims=True), 1e-12))
             dq[done] = 0.0
             q = np.clip(q + dq, self.lower, self.upper)
-        sols = self.centered(q[done])
+        return self.rank(q[done], seeds[0])
+
+    def rank(self, sols: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """Distinct IK solutions ``sols`` (K, 7), centred (:meth:`centered`), nearest to
+        ``ref`` first and those on a joint limit last."""
+        sols = self.centered(np.asarray(sols, float).reshape(-1, self.n))
         if len(sols) == 0:
             return sols
         # nearest to the first seed first, solutions on a joint limit last
         near_limit = self.limit_margin(sols) < LIMIT_SAFETY
-        sols = sols[np.lexsort((np.max(np.abs(sols - seeds[0]), axis=1), near_limit))]
+        sols = sols[np.lexsort((np.max(np.abs(sols - ref), axis=1), near_limit))]
         keep = [0]
         for i in range(1, len(sols)):
             if all(np.max(np.abs(sols[i] - sols[k])) > 0.05 for k in keep):
@@ -440,7 +449,9 @@ def ik_candidates(robot: Robot, arm: str, T: np.ndarray, seed: np.ndarray,
             found.append(local)
             yield local
     if model is not None:
-        for guess in model.ik(T, np.vstack([seed, model.nearest_seeds(T, N_LIBRARY_SEEDS)])):
+        batch = getattr(robot, "ik_batch", None)
+        solver = (lambda T_, Q_, it, pat: batch(arm, T_, Q_, it, pat)) if callable(batch) else None
+        for guess in model.ik(T, np.vstack([seed, model.nearest_seeds(T, N_LIBRARY_SEEDS)]), solver=solver):
             if len(found) >= max_candidates:
                 return
             if not new(guess):

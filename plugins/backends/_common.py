@@ -360,6 +360,14 @@ class ChainRobot(Robot):
                 return q
         return None
 
+    def ik_batch(self, arm: str, T_tip: np.ndarray, seeds: np.ndarray, iters: int = 46,
+                 patience: int = 6) -> np.ndarray:
+        """Damped least squares from every row of ``seeds`` (B, 7) at once; the converged
+        configurations (K, 7), not verified (FeasibleMotion's global IK polishes and
+        verifies each with :meth:`ik`)."""
+        self._check_arm(arm)
+        return self._chains[arm].solve(np.asarray(T_tip, float), seeds, iters, patience=patience)
+
     def ik_local(self, poses: dict[str, np.ndarray], seeds: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
         """``ik(arm, poses[arm], seeds[arm], restarts=0)`` for several arms in one batched
         solve (the same answers; FeasibleMotion tracks both palms of a bimanual skill with
