@@ -178,6 +178,18 @@ class Robot(abc.ABC):
 
     A configuration ``q`` is a ``(14,)`` array: left arm joints then right arm joints
     (``arm_slice(arm)`` selects one arm). The palm compliance joints are not part of it.
+
+    Optional extras that FeasibleMotion and the skills use when a robot has them (both
+    shipped backends do), each with a slower fallback otherwise:
+
+    * ``ik(arm, T, seed, restarts=0)`` -- a purely local solve from ``seed``;
+    * ``jacobian(arm, q_arm)`` -- the (6, 7) geometric Jacobian (else identified from FK);
+    * ``object_at(T)`` -- a context manager under which collision queries see the object
+      at ``T`` (else the object is teleported inside ``snapshot()``/``restore()``);
+    * ``compliance_travel(arm)`` -- the palm compliance's travel in metres;
+    * ``ik_local(poses, seeds)`` -- local IK of several arms in one call (``{arm: q or None}``);
+    * ``ik_batch(arm, T, seeds, iters, patience)`` -- batched damped least squares from many
+      seeds, the converged rows (unverified).
     """
 
     arms: ClassVar[tuple[str, ...]] = ARMS
