@@ -586,10 +586,12 @@ def manipulability(robot: Robot, arm: str, q_arm: np.ndarray, fd_step: float = 1
 
 
 def _manipulability_batch(robot: Robot, arm: str, Q: np.ndarray, fd_step: float) -> np.ndarray:
-    if not callable(getattr(robot, "jacobian", None)):
-        model = arm_model(robot, arm)
-        if model is not None:
-            return model.manipulability(Q)
+    """Manipulability of every row of ``Q``: in one batched call of the identified
+    :class:`ArmModel` (exact for a revolute arm, verified against ``robot.fk``), else one
+    Jacobian per row."""
+    model = arm_model(robot, arm)
+    if model is not None:
+        return model.manipulability(Q)
     return np.array([manipulability(robot, arm, q, fd_step) for q in Q])
 
 
