@@ -386,8 +386,23 @@ class ChainRobot(Robot):
         return {a: (q[i] if done[i] and self._verify(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
 
     def _verify(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
-        cm, deg = pose_error(self.fk(arm, q7), T_tip)
+        """Whether ``q7`` puts the tip at ``T_tip`` (2 mm / 2 deg) by the simulator's FK. When
+        the arm's :class:`ArmChain` agrees with the simulator (checked once per robot at
+        random configurations, to 1 micrometre), the chain's FK stands in for it."""
+        fk = self._chain_fk_or_sim(arm)
+        cm, deg = pose_error(fk(arm, q7), T_tip)
         return cm <= IK_TOL_M * 100 and deg <= IK_TOL_DEG
+
+    def _chain_fk_or_sim(self, arm: str):
+        agrees = self.__dict__.setdefault("_chain_agrees", {})
+        if arm not in agrees:
+            chain = self._chains[arm]
+            Q = np.random.default_rng(5).uniform(chain.lower, chain.upper, (8, 7))
+            T_chain = chain.fk(Q)[0]
+            agrees[arm] = all(np.abs(self.fk(arm, q) - T).max() < 1e-6 for q, T in zip(Q, T_chain))
+        if agrees[arm]:
+            return lambda a, q: self._chains[a].fk(np.asarray(q, float).reshape(1, 7))[0][0]
+        return self.fk
 
     # ------------------------------------------------------------------ collisions
 
