@@ -267,6 +267,15 @@ def eval_single_step(
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    def _terminate(signum, frame):  # SIGTERM ends a run like Ctrl-C: workers stopped, files consistent
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        pass
     try:
         # without standalone mode click returns a command's exit code (a typer.Exit it
         # caught) instead of raising it

@@ -16,6 +16,7 @@ interrupted run resumed (``resume=True``) gives the same samples as an uninterru
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -170,7 +171,11 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
     seeds = shard_seeds(seed, shard, shard_size * max_attempts_factor)
     used = []
     arms = list(reg.get("skill", skill).arms)
+    if progress_queue is None:
+        progress_queue = _PARENT.get("queue")
     for k, s in enumerate(seeds):
+        if _orphaned():
+            raise SystemExit("rpo datagen worker: the main process is gone")
         object_id = shard * 100_000 + k // ATTEMPTS_PER_OBJECT
         sample, st = attempt(skill, s, object_id, reg, backend)
         stats.add(st)
@@ -248,24 +253,71 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
             entry = make_shard(*a, progress_queue=_Direct(tick))
             record(entry)
     else:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("spawn")
-        with ctx.Manager() as m:
-            q = m.Queue()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
-                pending = {ex.submit(make_shard, *a, progress_queue=q) for a in args}
-                while pending:
-                    finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                    while not q.empty():
-                        tick(*q.get())
-                    for f in finished:
-                        record(f.result())
-                while not q.empty():
-                    tick(*q.get())
+        _run_local(args, workers, record, tick)
     _summarise(manifest)
     write_manifest(out_dir, manifest)
     return manifest
+
+
+def _run_local(args: list[tuple], workers: int, record: Callable, tick: Callable) -> None:
+    """The shards of ``args`` on ``workers`` local processes. The workers die with this
+    process (``PR_SET_PDEATHSIG`` on Linux, a parent check between attempts elsewhere),
+    and an interrupt (Ctrl-C, SIGTERM) terminates them at once, so an interrupted run
+    never leaves workers behind that go on writing shards."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(), q))
+    try:
+        pending = {ex.submit(make_shard, *a) for a in args}
+        while pending:
+            finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            _drain(q, tick)
+            for f in finished:
+                record(f.result())
+        _drain(q, tick)
+        ex.shutdown(wait=True)
+    except BaseException:
+        procs = list(getattr(ex, "_processes", {}).values())
+        ex.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.join(timeout=5)
+        raise
+
+
+def _drain(q: Any, tick: Callable) -> None:
+    import queue
+
+    while True:
+        try:
+            tick(*q.get_nowait())
+        except queue.Empty:
+            return
+
+
+_PARENT: dict[str, Any] = {}
+
+
+def _worker_init(parent_pid: int, progress_queue: Any) -> None:
+    """Runs in each local worker: progress goes to ``progress_queue``; the worker is killed
+    when its parent dies."""
+    _PARENT.update(pid=parent_pid, queue=progress_queue)
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:  # the parent died before the line above
+        os._exit(1)
+
+
+def _orphaned() -> bool:
+    return "pid" in _PARENT and os.getppid() != _PARENT["pid"]
 
 
 class _Direct:

@@ -56,3 +56,59 @@ def test_ray_executor_writes_the_same_kind_of_output(tmp_path):
     assert man["samples"] == 1
     (s,) = list(iter_samples(shard_paths(tmp_path)[0]))
     assert s.mask.any()
+
+
+def _children(pid):
+    import os
+
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_killed_run_leaves_no_workers_and_resumes(tmp_path):
+    """A real interruption (SIGTERM to `rpo datagen --workers 2`): the workers go with the
+    main process, every shard on disk matches the manifest, and --resume completes it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from rpo_framework.learning.data import SkillDataset
+
+    out = tmp_path / "d"
+    cmd = [sys.executable, "-m", "rpo_framework.cli", "datagen", "--skill", "push_right", "--samples", "6",
+           "--shard-size", "1", "--workers", "2", "--seed", "4", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list(out.glob("shard-*.npz")):
+        time.sleep(0.5)
+    workers = _children(proc.pid)
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=60)
+    time.sleep(1.0)
+    alive = []
+    for w in workers:
+        try:
+            os.kill(w, 0)
+            with open(f"/proc/{w}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    alive.append(w)
+        except OSError:
+            pass
+    assert not alive, f"workers {alive} outlived the main process"
+    done = len(read_manifest(out)["shards"])
+    assert 1 <= done < 6
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert read_manifest(out)["samples"] == 6
+    assert len(SkillDataset(out)) == 6  # every shard's sha256 matches the manifest
