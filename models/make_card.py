@@ -32,6 +32,15 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
 (`rpo train --skill pull_left --data data/pull_right` does it; `docs/learning.md`,
 "Mirror-symmetric skills").
 
+**Status (first training round).** These models were trained on 2 CPU cores for 5–14
+epochs (`--patience 3`) while the validation losses were still falling, and the
+grasp-reorient and pick-place ones on the first 1,000 samples of their datasets (the data
+issue's 3,000 are not generated yet). The shipped tasks therefore still default to the
+`heuristic` sampler: with these models `rpo run tasks/bookshelf.yaml --set
+samplers.default=gat_cvae` finds no plan in 300 s (its 16 cm book is also outside the
+5–10 cm training cuboids). Measured single-step and multi-step figures are in the
+learned-samplers issue's notes.
+
 Validation losses are on objects held out of training (split by object, 10%); they are
 the loss terms of `rpo_framework.learning.losses` (positions: MSE in m^2, orientations:
 1 - <q, q_hat>^2, mask: BCE) with the posterior mean as latent.
@@ -64,7 +73,6 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=30, help="--epochs the runs were trained with")
     ap.add_argument("--patience", type=int, default=5, help="--patience the runs were trained with")
-    ap.add_argument("--samples", type=int, default=3000, help="--samples of the datagen runs")
     args = ap.parse_args()
     rs = rows(HERE)
     lines = [HEADER, "## Models\n",
@@ -90,10 +98,10 @@ def main() -> None:
         seen[d["source_skill"]] = d
     for name, d in sorted(seen.items()):
         lines.append(f"| `data/{name}` | {d['samples']} | {d['objects']} | `{d['manifest_sha256']}` |")
-    lines += ["", "## Reproducing\n", "Data (per skill; about the figures in the issue notes on 2 cores):", "",
+    lines += ["", "## Reproducing\n", "Data (per skill; `datasets/<skill>.manifest.json` are their manifests):", "",
               "```"]
-    for name in sorted(seen):
-        lines.append(f"rpo datagen --skill {name} --samples {args.samples} --out data/{name} --workers 2")
+    for name, d in sorted(seen.items()):
+        lines.append(f"rpo datagen --skill {name} --samples {d['samples']} --out data/{name} --workers 2")
     lines += ["```", "", "Training (one command per file; it writes `models/<variant>/<skill>/`):", "",
               "```"]
     for r in rs:
