@@ -43,11 +43,12 @@ import numpy as np
 from rpo_framework import hookimpl
 from rpo_framework.errors import BackendUnavailable, RpoError
 from rpo_framework.geometry import invert, make_transform, matrix_to_quat, pose_error
-from rpo_framework.interfaces import Backend, ExecutionResult, JointTrajectory, Observation
+from rpo_framework.interfaces import ExecutionResult, JointTrajectory, Observation
 from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
 from rpo_framework.task import Bottle, Cuboid, Cylinder, MeshShape
 
 from ._common import (  # noqa: F401  (constants re-exported for callers of this module)
+    SceneBackend,
     APPROACH_SPEED,
     ARM_NAMES,
     COLLISION_TOLERANCE,
@@ -485,7 +486,7 @@ class _Snapshot:
     world: int  # serial of its physics world
 
 
-class PybulletBackend(Backend):
+class PybulletBackend(SceneBackend):
     """pybullet physics, cameras and robot queries for one task (see the module notes).
 
     Settings (``task.backend_settings``): ``gui`` (open the pybullet GUI for the physics
@@ -597,37 +598,7 @@ class PybulletBackend(Backend):
                 if np.linalg.norm(lin) < SETTLE_LIN and np.linalg.norm(ang) < SETTLE_ANG:
                     break
 
-    def _require(self) -> _World:
-        if self._phys is None:
-            raise RpoError("pybullet backend: build_scene(task) must be called first")
-        return self._phys
-
-    def reset(self, seed: int | None = None) -> None:
-        """Back to the scene's start state; ``seed`` (default: the task's planner seed)
-        re-seeds the camera noise, downsampling and transit-planning generators."""
-        self._require()
-        self.restore(self._start)
-        seed = int(self._task.planner.seed if seed is None else seed)
-        self._obs_rng = np.random.default_rng([seed, 0])
-        self._plan_rng = np.random.default_rng([seed, 1])
-
-    @property
-    def robot(self) -> PybulletRobot:
-        self._require()
-        return self._robot
-
-    def surfaces(self) -> dict[str, Any]:
-        self._require()
-        return {s.name: s for s in self._task.surfaces}
-
     # ------------------------------------------------------------------ state
-
-    def object_pose(self) -> np.ndarray:
-        return self._require().object_pose()
-
-    def set_object_pose(self, T: np.ndarray) -> None:
-        """Teleport the object (scene setup and tests only; skills move it by contact)."""
-        self._require().set_object_pose(T)
 
     def robot_configuration(self) -> np.ndarray:
         w = self._require()
