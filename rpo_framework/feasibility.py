@@ -59,7 +59,7 @@ Pair = tuple[str, str]
 
 #: IK solutions with a joint closer than this (rad) to a limit are tried last: a path
 #: starting there can hardly move.
-LIMIT_SAFETY = 0.3
+LIMIT_SAFETY = 0.1
 
 
 def palm_name(arm: str) -> str:

@@ -49,10 +49,7 @@ def test_unknown_task_file():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task", ["grasp_pull", "pull_grasp", "pull_grasp_pull", pytest.param("bookshelf", marks=pytest.mark.xfail(
-    reason="known regression: the plan is found but execution ends 3-44 cm off the goal since the IK changes "
-           "of FeasibleMotion (library-seeded global IK, limit-margin ordering); see the skills issue notes",
-    strict=False))])
+@pytest.mark.parametrize("task", ["grasp_pull", "pull_grasp", "pull_grasp_pull", "bookshelf"])
 def test_shipped_task_succeeds(tmp_path, task):
     r = rpo("run", f"tasks/{task}.yaml", "--json", "--out", str(tmp_path / "out"))
     data = json.loads(r.stdout)
