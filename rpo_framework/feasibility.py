@@ -396,19 +396,34 @@ class ArmModel:
         # nearest to the first seed first, solutions on a joint limit last
         near_limit = self.limit_margin(sols) < LIMIT_SAFETY
         sols = sols[np.lexsort((np.max(np.abs(sols - ref), axis=1), near_limit))]
-        keep = [0]
-        for i in range(1, len(sols)):
-            if all(np.max(np.abs(sols[i] - sols[k])) > 0.05 for k in keep):
-                keep.append(i)
+        # greedy: a solution is kept when it differs (> 0.05 rad in some joint) from every
+        # kept one before it
+        close = np.max(np.abs(sols[:, None] - sols[None]), axis=2) <= 0.05
+        keep = np.zeros(len(sols), bool)
+        for i in range(len(sols)):
+            keep[i] = not np.any(close[i, :i] & keep[:i])
         return sols[keep]
 
 
 _MODELS: "weakref.WeakKeyDictionary[Robot, dict[str, ArmModel | None]]" = weakref.WeakKeyDictionary()
 
 
+_MODELS_BY_KEY: dict[Any, ArmModel | None] = {}
+
+
 def arm_model(robot: Robot, arm: str) -> ArmModel | None:
-    """The identified :class:`ArmModel` of ``robot``'s ``arm`` (cached per robot), or
-    ``None`` when the robot's FK is not that of a revolute serial arm."""
+    """The identified :class:`ArmModel` of ``robot``'s ``arm``, or ``None`` when the
+    robot's FK is not that of a revolute serial arm.
+
+    Cached per robot, and across robots by ``robot.kinematics_key`` when the robot has one
+    (a hashable that is equal for robots with the same kinematics and joint limits: the
+    shipped backends give one per robot description, so a new scene does not identify
+    its arms again)."""
+    key = getattr(robot, "kinematics_key", None)
+    if key is not None:
+        if (key, arm) not in _MODELS_BY_KEY:
+            _MODELS_BY_KEY[(key, arm)] = ArmModel.identify(robot, arm)
+        return _MODELS_BY_KEY[(key, arm)]
     try:
         models = _MODELS.setdefault(robot, {})
     except TypeError:  # robot objects that cannot be weakly referenced: no cache

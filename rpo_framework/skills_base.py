@@ -60,11 +60,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation, Slerp
 
 from .errors import RpoError
 from .feasibility import (CartesianMotion, FeasibilitySettings, MotionSegment, check_motion, palm_name)
-from .geometry import geodesic_angle, invert, make_transform, pose_error, rotation_about, transform_points
+from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotation_about, slerp_rotations,
+                       transform_points)
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import interpolate_path
@@ -139,7 +139,7 @@ def interpolate_poses(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
     """``n + 1`` poses from ``A`` to ``B`` (both included): linear translation, slerp."""
     n = max(1, int(n))
     s = np.linspace(0.0, 1.0, n + 1)
-    rots = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([A[:3, :3], B[:3, :3]])))(s).as_matrix()
+    rots = slerp_rotations(A[:3, :3], B[:3, :3], s)
     out = np.repeat(np.eye(4)[None], n + 1, axis=0)
     out[:, :3, :3] = rots
     out[:, :3, 3] = (1 - s)[:, None] * A[:3, 3] + s[:, None] * B[:3, 3]
@@ -160,7 +160,7 @@ def object_frame_path(K_a: np.ndarray, K_b: np.ndarray, center: np.ndarray, s: n
     Returns ``(len(s), 4, 4)``."""
     c = np.asarray(center, float)
     ca, cb = K_a[:3, :3] @ c + K_a[:3, 3], K_b[:3, :3] @ c + K_b[:3, 3]
-    rots = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([K_a[:3, :3], K_b[:3, :3]])))(s).as_matrix()
+    rots = slerp_rotations(K_a[:3, :3], K_b[:3, :3], s)
     out = np.repeat(np.eye(4)[None], len(s), axis=0)
     out[:, :3, :3] = rots
     cs = (1 - s)[:, None] * ca + s[:, None] * cb
@@ -677,7 +677,7 @@ class LiftPalmSkill(PalmSkill):
         # lowest point of the object while it rotates at the carrying height
         rel = P - c
         ss = np.linspace(0.0, 1.0, 21)
-        rots = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([np.eye(3), T_o[:3, :3]])))(ss).as_matrix()
+        rots = slerp_rotations(np.eye(3), T_o[:3, :3], ss)
         low = float(np.min(np.einsum("nij,pj->npi", rots, rel)[..., 2]))
         z_carry = max(z_carry, floor + s["carry_clearance"] - low)
         L = make_transform(p=[0.0, 0.0, z_carry - c[2]])

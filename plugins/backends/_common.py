@@ -22,6 +22,7 @@ The camera models, depth-to-point conversion, noise and fusion are in
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 import re
 import xml.etree.ElementTree as ET
@@ -60,10 +61,6 @@ SETTLE_LIN, SETTLE_ANG = 2e-3, 2e-2
 #: Legs of raised box surfaces: side length (m) and inset from the top's edge (m).
 LEG_SIZE, LEG_INSET = 0.02, 0.01
 
-
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
-_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
 
 
 # ------------------------------------------------------------------- robot description
@@ -142,7 +139,7 @@ class ArmChain:
         first, for ``q`` (B, 7)."""
         T, P, Z = self.fk(q)
         J = np.empty((len(T), 6, 7))
-        J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, T[:, None, :3, 3] - P)  # z_i x (p - p_i)
+        J[:, :3] = _z_cross(Z, T[:, None, :3, 3] - P)  # z_i x (p - p_i)
         J[:, 3:] = np.transpose(Z, (0, 2, 1))
         return T, J
 
@@ -182,43 +179,76 @@ def _chain_fk(O: np.ndarray, base: np.ndarray, tip: np.ndarray, q: np.ndarray) -
     return T @ tip, F[:, :, :3, 3], F[:, :, :3, 2]
 
 
+def _z_cross(Z: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Row-wise cross products ``Z x D`` of (B, 7, 3) arrays, as (B, 3, 7)."""
+    out = np.empty((Z.shape[0], 3, Z.shape[1]))
+    out[:, 0] = Z[..., 1] * D[..., 2] - Z[..., 2] * D[..., 1]
+    out[:, 1] = Z[..., 2] * D[..., 0] - Z[..., 0] * D[..., 2]
+    out[:, 2] = Z[..., 0] * D[..., 1] - Z[..., 1] * D[..., 0]
+    return out
+
+
+#: A row of :func:`_dls` whose error (m + 0.1 m/rad) has not fallen below this fraction of
+#: its best for ``STALL_ITERS`` iterations has stalled (on a joint limit, at a
+#: singularity, out of reach) and stops: most failed IK solves used to run all their
+#: iterations, nearly half of a grasp-reorient feasibility check.
+STALL_RATIO, STALL_ITERS = 0.9, 4
+
+
 def _dls(fk, lower, upper, T: np.ndarray, seeds: np.ndarray, iters: int, patience: int, lam: float,
          tol_p: float, tol_r: float, max_step: float) -> tuple[np.ndarray, np.ndarray]:
     """Batched damped least squares (see :meth:`ArmChain.solve`); ``T`` is one target
     (4, 4) or one per row (B, 4, 4), ``lower``/``upper`` (7,) or (B, 7). Returns ``q``
-    (B, 7) after the iterations and the mask of the rows that converged."""
+    (B, 7) after the iterations and the mask of the rows that converged. Rows that stall
+    (:data:`STALL_RATIO`) stop early.
+
+    Written for few rows (a path's waypoints, some seeds): every numpy call counts."""
     q = np.array(seeds, float)
-    done = np.zeros(len(q), bool)
+    B = len(q)
+    done = np.zeros(B, bool)
+    best = np.full(B, np.inf)
+    since = np.zeros(B, int)  # iterations since a row last improved enough
     damp = np.eye(6) * lam ** 2
-    pt, Rt = T[..., :3, 3], T[..., :3, :3]
+    pt, RtT = T[..., :3, 3], T[..., :3, :3]
+    cos_tol, tol_p2 = np.cos(tol_r), tol_p ** 2
+    e = np.empty((B, 6))
+    J = np.empty((B, 6, 7))
     left = iters
     for _ in range(iters + 1):
         Tq, P, Z = fk(q)
         p = Tq[:, :3, 3]
-        ep = pt - p
-        Re = Rt @ np.transpose(Tq[:, :3, :3], (0, 2, 1))
-        ang = np.arccos(np.clip((Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) / 2, -1.0, 1.0))
-        done |= (np.einsum("ij,ij->i", ep, ep) < tol_p ** 2) & (ang < tol_r)
+        e[:, :3] = pt - p
+        Re = RtT @ Tq[:, :3, :3].transpose(0, 2, 1)
+        cos = np.clip((Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) / 2, -1.0, 1.0)
+        d2 = np.einsum("ij,ij->i", e[:, :3], e[:, :3])
+        done |= (d2 < tol_p2) & (cos > cos_tol)
         if done.any():
             left = min(left, patience)
-        if done.all() or left <= 0:
+        ang = np.arccos(cos)
+        err = np.sqrt(d2) + 0.1 * ang
+        better = err < STALL_RATIO * best
+        best = np.where(better, err, best)
+        since = np.where(better, 0, since + 1)
+        stalled = since >= STALL_ITERS
+        if left <= 0 or np.all(done | stalled):
             break
         left -= 1
-        v = np.stack([Re[:, 2, 1] - Re[:, 1, 2], Re[:, 0, 2] - Re[:, 2, 0], Re[:, 1, 0] - Re[:, 0, 1]], axis=1)
-        sn = np.sin(ang)
-        er = v * np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
+        sn = np.sqrt(1.0 - cos * cos)
+        e[:, 3] = Re[:, 2, 1] - Re[:, 1, 2]
+        e[:, 4] = Re[:, 0, 2] - Re[:, 2, 0]
+        e[:, 5] = Re[:, 1, 0] - Re[:, 0, 1]
+        e[:, 3:] *= np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
         for b in np.nonzero(ang > np.pi - 1e-3)[0]:  # axis of a half-turn from the symmetric part
-            er[b] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
-        J = np.empty((len(q), 6, 7))
-        J[:, :3] = np.einsum("ijk,bnj,bnk->bin", _LEVI_CIVITA, Z, p[:, None, :] - P)  # z_i x (p - p_i)
-        J[:, 3:] = np.transpose(Z, (0, 2, 1))
-        Jt = np.transpose(J, (0, 2, 1))
-        x = np.linalg.solve(J @ Jt + damp, np.concatenate([ep, er], axis=1)[..., None])
-        dq = (Jt @ x)[..., 0]
-        m = np.abs(dq).max(axis=1, keepdims=True)
-        dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))
-        dq[done] = 0.0
-        q = np.clip(q + dq, lower, upper)
+            e[b, 3:] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
+        J[:, :3] = _z_cross(Z, p[:, None, :] - P)  # z_i x (p - p_i)
+        J[:, 3:] = Z.transpose(0, 2, 1)
+        Jt = J.transpose(0, 2, 1)
+        dq = (Jt @ np.linalg.solve(J @ Jt + damp, e[..., None]))[..., 0]
+        m = np.abs(dq).max(axis=1)
+        dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))[:, None]
+        dq[done | stalled] = 0.0
+        q += dq
+        np.clip(q, lower, upper, out=q)
     return q, done
 
 
@@ -292,6 +322,13 @@ class ChainRobot(Robot):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ basics
+
+    @functools.cached_property
+    def kinematics_key(self) -> tuple[str, str]:
+        """Equal for every robot built from the same description and limits (FeasibleMotion
+        caches its identified arm models by it)."""
+        return ("rpo-urdf", hashlib.sha256((urdf_text() + repr((self._lower.tolist(), self._upper.tolist())))
+                                           .encode()).hexdigest())
 
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
         return self._lower.copy(), self._upper.copy()
@@ -394,14 +431,19 @@ class ChainRobot(Robot):
         cm, deg = pose_error(fk(arm, q7), T_tip)
         return cm <= IK_TOL_M * 100 and deg <= IK_TOL_DEG
 
-    def _chain_fk_or_sim(self, arm: str):
-        agrees = self.__dict__.setdefault("_chain_agrees", {})
+    def _chain_agrees(self, arm: str) -> bool:
+        """Whether the arm's :class:`ArmChain` FK agrees with the simulator's (checked once
+        per robot at random configurations, to 1 micrometre)."""
+        agrees = self.__dict__.setdefault("_chain_agreement", {})
         if arm not in agrees:
             chain = self._chains[arm]
             Q = np.random.default_rng(5).uniform(chain.lower, chain.upper, (8, 7))
             T_chain = chain.fk(Q)[0]
             agrees[arm] = all(np.abs(self.fk(arm, q) - T).max() < 1e-6 for q, T in zip(Q, T_chain))
-        if agrees[arm]:
+        return agrees[arm]
+
+    def _chain_fk_or_sim(self, arm: str):
+        if self._chain_agrees(arm):
             return lambda a, q: self._chains[a].fk(np.asarray(q, float).reshape(1, 7))[0][0]
         return self.fk
 

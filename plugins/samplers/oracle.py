@@ -314,7 +314,7 @@ class OracleSampler(Sampler):
             fronts = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v  # in the face's plane
             ok = (fronts @ pref >= min_down) & ((fronts @ R_rel.T) @ pref >= min_down)
             # palm corners at each draw: tip frame [x, y, z] = [y x z, n, front]
-            xs = np.cross(n, fronts)
+            xs = np.cos(ang)[:, None] * np.cross(n, u) + np.sin(ang)[:, None] * np.cross(n, v)  # n x fronts
             P = c + offs  # (m, 3)
             world = P[:, None, :] + corners[None, :, 0:1] * xs[:, None] + corners[None, :, 1:2] * n \
                 + corners[None, :, 2:3] * fronts[:, None]

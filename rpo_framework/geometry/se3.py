@@ -79,15 +79,20 @@ def rotation_about(axis, angle: float) -> np.ndarray:
     n = np.linalg.norm(axis)
     if n < 1e-12:
         raise ValueError("rotation axis must be non-zero")
-    return Rotation.from_rotvec(axis / n * angle).as_matrix()
+    x, y, z = axis / n
+    c, s = np.cos(angle), np.sin(angle)
+    t = 1.0 - c  # Rodrigues' formula (closed form: this runs in samplers' inner loops)
+    return np.array([[c + x * x * t, x * y * t - z * s, x * z * t + y * s],
+                     [y * x * t + z * s, c + y * y * t, y * z * t - x * s],
+                     [z * x * t - y * s, z * y * t + x * s, c + z * z * t]])
 
 
 def rotation_between(a, b) -> np.ndarray:
     """(3,3) smallest rotation taking unit vector ``a`` onto unit vector ``b`` (a half turn
     about a perpendicular axis when they are opposite)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
-    axis = np.cross(a, b)
-    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    axis = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    s, c = float(np.sqrt(axis @ axis)), float(np.clip(a @ b, -1.0, 1.0))
     if s < 1e-9:
         if c > 0:
             return np.eye(3)
@@ -98,7 +103,11 @@ def rotation_between(a, b) -> np.ndarray:
 
 def rpy_to_matrix(rpy) -> np.ndarray:
     """URDF roll-pitch-yaw (3,) -> (3,3): ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
-    return Rotation.from_euler("xyz", np.asarray(rpy, float)).as_matrix()
+    r, p, y = np.asarray(rpy, float).reshape(3)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
 
 
 def matrix_to_rpy(R) -> np.ndarray:
@@ -132,6 +141,27 @@ def geodesic_angle(R_a, R_b) -> float:
     cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
     sin = np.clip(0.5 * np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]), 0.0, 1.0)
     return float(np.arctan2(sin, cos))  # accurate near 0 and pi, unlike arccos alone
+
+
+def slerp_rotations(R_a, R_b, s) -> np.ndarray:
+    """Rotations ``(len(s), 3, 3)`` on the geodesic from ``R_a`` (``s = 0``) to ``R_b``
+    (``s = 1``): ``R_a exp(s log(R_a^T R_b))`` (what scipy's ``Slerp`` gives, in closed
+    form: skills build their paths with it inside every feasibility check)."""
+    R_a, R_b = np.asarray(R_a, float), np.asarray(R_b, float)
+    s = np.asarray(s, float).reshape(-1)
+    R = R_a.T @ R_b
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    theta = geodesic_angle(np.eye(3), R)
+    if theta < 1e-12:
+        return np.repeat(R_a[None], len(s), axis=0)
+    if np.pi - theta < 1e-6:  # half turn: the axis from the symmetric part
+        axis = np.linalg.eigh((R + R.T) / 2)[1][:, -1]
+    else:
+        axis = w / np.linalg.norm(w)
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    t = s * theta
+    rel = np.eye(3) + np.sin(t)[:, None, None] * K + (1.0 - np.cos(t))[:, None, None] * (K @ K)
+    return R_a @ rel
 
 
 def pose_error(T_a, T_b) -> tuple[float, float]:
