@@ -106,3 +106,28 @@ def test_geodesic_angle_and_pose_error():
     Tb = make_transform(rotation_about([1, 1, 0], np.radians(30)), [0.03, 0.04, 0])
     cm, deg = pose_error(Ta, Tb)
     assert cm == pytest.approx(5.0) and deg == pytest.approx(30.0)
+
+
+def test_closed_forms_match_scipy():
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from rpo_framework.geometry import rpy_to_matrix, slerp_rotations
+
+    rng = np.random.default_rng(11)
+    s = np.linspace(0.0, 1.0, 6)
+    for i in range(50):
+        axis, angle = rng.normal(size=3), rng.uniform(-7, 7)
+        assert np.allclose(rotation_about(axis, angle),
+                           Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix(), atol=1e-12)
+        rpy = rng.uniform(-4, 4, 3)
+        assert np.allclose(rpy_to_matrix(rpy), Rotation.from_euler("xyz", rpy).as_matrix(), atol=1e-12)
+        A, B = random_rotation(rng), random_rotation(rng)
+        ref = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([A, B])))(s).as_matrix()
+        assert np.allclose(slerp_rotations(A, B, s), ref, atol=1e-9)
+    A = random_rotation(rng)
+    assert np.allclose(slerp_rotations(A, A, s), A)  # no rotation
+    B = A @ rotation_about([0.3, -1, 0.2], np.pi)  # a half turn: ends and constant speed
+    path = slerp_rotations(A, B, s)
+    assert np.allclose(path[0], A) and np.allclose(path[-1], B, atol=1e-6)
+    steps = [geodesic_angle(path[k], path[k + 1]) for k in range(len(s) - 1)]
+    assert np.allclose(steps, np.pi / 5, atol=1e-6)
