@@ -11,7 +11,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import typer
 from rich.console import Console
@@ -164,6 +164,8 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
             shard_size: int = typer.Option(50, help="Kept samples per shard file."),
             resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in --out."),
             backend: str = typer.Option("pybullet", help="Backend plugin to simulate with."),
+            size_range: Tuple[float, float] = typer.Option((0.05, 0.10), "--size-range",
+                                                           help="Cuboid side lengths MIN MAX in metres (recorded in the manifest)."),
             inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit.")) -> None:
     """Generate self-supervised training data from real skill executions (oracle sampler)."""
     import os
@@ -187,8 +189,9 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
         raise RpoError("--samples and --shard-size must be positive")
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .datagen.generate import generate
+    from .datagen.generate import check_size_range, generate
 
+    size_range = check_size_range(size_range)
     workers = workers or os.cpu_count() or 1
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                   TimeElapsedColumn(), console=out) as prog:
@@ -201,7 +204,8 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
                         info=f"attempts {c['attempts']}, success {100 * rate:.0f}%, {c['per_min']:.1f}/min, {eta}")
 
         man = generate(skill, samples, out_dir, workers=workers, executor=executor, address=address, seed=seed,
-                       shard_size=shard_size, resume=resume, backend=backend, on_progress=on_progress)
+                       shard_size=shard_size, resume=resume, backend=backend, size_range=tuple(size_range),
+                       on_progress=on_progress)
     out.print(f"{man['samples']} samples of {skill} from {man['objects']} objects in {len(man['shards'])} shards "
               f"({man['attempts']} attempts) in {out_dir}/")
 

@@ -1,6 +1,7 @@
 """``rpo datagen``: self-supervised skill data from real executions in physics.
 
-For each attempt a random cuboid (sides in :data:`SIZE_RANGE`, one object id per
+For each attempt a random cuboid (sides uniform in ``size_range``, default
+:data:`SIZE_RANGE`, recorded in the manifest; one object id per
 :data:`ATTEMPTS_PER_OBJECT` attempts) rests in a random stable pose on the table; the
 privileged ``oracle`` sampler proposes a subgoal and contacts on the true geometry;
 FeasibleMotion filters them; a feasible proposal is executed in physics, and the sample is
@@ -31,7 +32,7 @@ from ..geometry import FACE_DOWN_RPY, invert, pose_error, transform_points
 from ..interfaces import CloudState, SampleContext
 from .format import MASK_THRESHOLD, Sample, read_manifest, sha256_of, write_manifest, write_shard
 
-#: Side lengths (m) of the random training cuboids.
+#: Side lengths (m) of the random training cuboids (the default of ``--size-range``).
 SIZE_RANGE = (0.05, 0.10)
 ATTEMPTS_PER_OBJECT = 8
 #: Where start poses are drawn (x range, y range) per skill.
@@ -73,19 +74,31 @@ class ShardStats:
                 "failures": dict(self.failures)}
 
 
-def object_for(object_id: int) -> list[float]:
-    """The size of cuboid ``object_id`` (deterministic)."""
+def object_for(object_id: int, size_range: tuple[float, float] = SIZE_RANGE) -> list[float]:
+    """The size of cuboid ``object_id`` (deterministic), sides uniform in ``size_range``."""
     rng = np.random.default_rng([7, object_id])
-    return [round(float(s), 4) for s in rng.uniform(*SIZE_RANGE, 3)]
+    return [round(float(s), 4) for s in rng.uniform(*size_range, 3)]
 
 
-def _task_dict(skill: str, object_id: int, rng: np.random.Generator) -> dict[str, Any]:
+def check_size_range(size_range: Any) -> tuple[float, float]:
+    """``size_range`` as a (min, max) pair of side lengths in metres, or an error."""
+    try:
+        lo, hi = (float(v) for v in size_range)
+    except (TypeError, ValueError):
+        raise RpoError(f"a size range is two side lengths in metres (min max), got {size_range!r}") from None
+    if not 0.01 <= lo <= hi <= 0.5:
+        raise RpoError(f"size range must satisfy 0.01 <= min <= max <= 0.5 (metres), got {lo} {hi}")
+    return lo, hi
+
+
+def _task_dict(skill: str, object_id: int, rng: np.random.Generator,
+               size_range: tuple[float, float] = SIZE_RANGE) -> dict[str, Any]:
     (x0, x1), (y0, y1) = START_REGIONS.get(skill, START_REGIONS["pull_right"])
     start = {"surface": "table", "xy": [float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))],
              "yaw_deg": float(rng.uniform(-180, 180)), "rpy_deg": list(FACE_DOWN_RPY[int(rng.integers(6))])}
     return {"name": f"datagen-{skill}-{object_id}", "backend": "pybullet",
             "surfaces": [{"name": "table", "kind": "table"}],
-            "object": {"shape": {"type": "cuboid", "size": object_for(object_id)}, "start": start},
+            "object": {"shape": {"type": "cuboid", "size": object_for(object_id, size_range)}, "start": start},
             "goal": {"relative": {}}, "skeleton": [skill], "samplers": {"default": "oracle"}}
 
 
@@ -96,7 +109,8 @@ def contact_mask(points: np.ndarray, T_o: np.ndarray, surface_top_z: float, thre
 
 
 def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, backend_name: str = "pybullet",
-            max_proposals: int | None = None) -> tuple[Sample | None, ShardStats]:
+            max_proposals: int | None = None,
+            size_range: tuple[float, float] = SIZE_RANGE) -> tuple[Sample | None, ShardStats]:
     """One attempt: random start pose, oracle proposals, FeasibleMotion, execution, label."""
     from ..registry import get_registry
     from ..task import parse_task
@@ -106,7 +120,7 @@ def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, ba
         max_proposals = PROPOSALS_PER_ATTEMPT.get(skill_name, 10)
     rng = np.random.default_rng(seed)
     stats = ShardStats(attempts=1)
-    task = parse_task({**_task_dict(skill_name, object_id, rng), "backend": backend_name})
+    task = parse_task({**_task_dict(skill_name, object_id, rng, size_range), "backend": backend_name})
     backend = reg.create("backend", task.backend, **task.backend_settings)
     try:
         backend.build_scene(task)
@@ -161,7 +175,8 @@ def shard_seeds(seed: int, shard: int, n: int) -> list[int]:
 
 
 def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str, backend: str = "pybullet",
-               max_attempts_factor: int = 30, progress_queue: Any = None) -> dict[str, Any]:
+               size_range: tuple[float, float] = SIZE_RANGE, max_attempts_factor: int = 30,
+               progress_queue: Any = None) -> dict[str, Any]:
     """Generate and atomically write shard ``shard``; returns its manifest entry."""
     from ..registry import get_registry
 
@@ -177,7 +192,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
         if _orphaned():
             raise SystemExit("rpo datagen worker: the main process is gone")
         object_id = shard * 100_000 + k // ATTEMPTS_PER_OBJECT
-        sample, st = attempt(skill, s, object_id, reg, backend)
+        sample, st = attempt(skill, s, object_id, reg, backend, size_range=size_range)
         stats.add(st)
         used.append(s)
         if progress_queue is not None:
@@ -188,7 +203,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
                 break
     name = f"shard-{shard:05d}.npz"
     meta = {"skill": skill, "code_version": __version__, "mask_threshold": MASK_THRESHOLD, "shard": shard,
-            "skill_settings": SKILL_SETTINGS,
+            "skill_settings": SKILL_SETTINGS, "size_range": list(size_range),
             "seed": seed, "attempt_seeds": used, "stats": stats.as_dict()}
     digest = write_shard(Path(out_dir) / name, kept, arms, meta)
     return {"file": name, "shard": shard, "samples": len(kept), "sha256": digest, "stats": stats.as_dict(),
@@ -197,12 +212,14 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
 
 def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, executor: str = "local",
              address: str | None = None, seed: int = 0, shard_size: int = 50, resume: bool = False,
-             backend: str = "pybullet", on_progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
+             backend: str = "pybullet", size_range: tuple[float, float] = SIZE_RANGE,
+             on_progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
     """Generate ``samples`` kept samples of ``skill`` into ``out_dir`` (see module doc)."""
     from ..registry import get_registry
 
     reg = get_registry()
     reg.get("skill", skill)
+    size_range = check_size_range(size_range)
     out_dir = Path(out_dir)
     if out_dir.exists() and (out_dir / "manifest.json").exists() and not resume:
         raise RpoError(f"{out_dir} already holds a dataset; pass --resume to continue it or choose another --out")
@@ -210,10 +227,17 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
     n_shards = -(-samples // shard_size)
     manifest = read_manifest(out_dir) if resume and (out_dir / "manifest.json").exists() else {
         "skill": skill, "arms": list(reg.get("skill", skill).arms), "format_version": 1, "seed": seed,
-        "shard_size": shard_size, "mask_threshold": MASK_THRESHOLD, "code_version": __version__, "shards": []}
+        "shard_size": shard_size, "mask_threshold": MASK_THRESHOLD, "code_version": __version__,
+        "size_range": list(size_range), "shards": []}
+    # datasets from before the size range was an option used the default
+    made_with = check_size_range(manifest.get("size_range", SIZE_RANGE))
     if resume and (manifest["skill"] != skill or manifest["seed"] != seed or manifest["shard_size"] != shard_size):
         raise RpoError(f"{out_dir}: --resume needs the same --skill, --seed and --shard-size as the run that made it "
                        f"(it has skill {manifest['skill']}, seed {manifest['seed']}, shard size {manifest['shard_size']})")
+    if made_with != tuple(size_range):
+        raise RpoError(f"{out_dir}: --resume needs the same --size-range as the run that made it "
+                       f"({made_with[0]} {made_with[1]} m; this run asks for {size_range[0]} {size_range[1]} m)")
+    manifest["size_range"] = list(made_with)
     done = {s["shard"] for s in manifest["shards"]}
     # a shard written whole but not yet in the manifest (killed between the two) is adopted
     for i in range(n_shards):
@@ -245,7 +269,7 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
             on_progress({**counters, "elapsed_s": el, "per_min": rate,
                          "eta_s": (samples - counters["kept"]) / (rate / 60) if rate > 0 else None})
 
-    args = [(skill, seed, i, shard_size, str(out_dir), backend) for i in todo]
+    args = [(skill, seed, i, shard_size, str(out_dir), backend, tuple(size_range)) for i in todo]
     if executor == "ray":
         _run_ray(args, address, record, tick)
     elif workers <= 1:

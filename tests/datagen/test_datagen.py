@@ -49,6 +49,19 @@ def test_resume_after_interruption_gives_the_same_samples(dataset, tmp_path):
         generate("pull_right", 2, tmp_path, workers=1, seed=3, shard_size=1)
 
 
+def test_size_range_is_recorded_and_kept_on_resume(dataset, tmp_path):
+    assert read_manifest(dataset)["size_range"] == [0.05, 0.10]  # the default
+    generate("pull_right", 1, tmp_path, workers=1, seed=4, shard_size=1, size_range=(0.06, 0.065))
+    man = read_manifest(tmp_path)
+    assert man["size_range"] == [0.06, 0.065]
+    sizes = np.array([s.object_size for p in shard_paths(tmp_path) for s in iter_samples(p)])
+    assert np.all((sizes >= 0.06) & (sizes <= 0.065))
+    with pytest.raises(RpoError, match="same --size-range"):
+        generate("pull_right", 2, tmp_path, workers=1, seed=4, shard_size=1, resume=True)
+    with pytest.raises(RpoError, match="size range must satisfy"):
+        generate("pull_right", 1, tmp_path / "bad", workers=1, size_range=(0.2, 0.1))
+
+
 def test_ray_executor_writes_the_same_kind_of_output(tmp_path):
     pytest.importorskip("ray")
     generate("pull_right", 1, tmp_path, executor="ray", seed=5, shard_size=1)
