@@ -66,6 +66,8 @@ def rows(root: Path) -> list[dict]:
 
 
 def data_name(d: dict) -> str:
+    if d.get("datasets"):  # several folders
+        return " + ".join(Path(x["path"]).name for x in d["datasets"])
     return d["source_skill"]
 
 
@@ -95,7 +97,8 @@ def main() -> None:
     seen = {}
     for r in rs:
         d = r["data"]
-        seen[d["source_skill"]] = d
+        for part in d.get("datasets") or [{**d, "path": f"data/{d['source_skill']}"}]:
+            seen[Path(part["path"]).name] = part
     for name, d in sorted(seen.items()):
         lines.append(f"| `data/{name}` | {d['samples']} | {d['objects']} | `{d['manifest_sha256']}` |")
     lines += ["", "## Reproducing\n", "Data (per skill; `datasets/<skill>.manifest.json` are their manifests):", "",

@@ -213,7 +213,7 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
 @app.command()
 def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g. pull_right)."),
           model: str = typer.Option("joint_mask", help="joint_mask | indep_mask | joint_trans | pointnet"),
-          data: Path = typer.Option(..., help="Dataset folder made by rpo datagen."),
+          data: List[Path] = typer.Option(..., help="Dataset folder made by rpo datagen (repeat to train on several)."),
           out_dir: Optional[Path] = typer.Option(None, "--out", help="Run folder (default models/<model>/<skill>/, where the samplers look)."),
           epochs: int = typer.Option(100, help="Maximum epochs (early stopping on validation loss)."),
           batch_size: int = typer.Option(64, help="Batch size."),
@@ -225,7 +225,7 @@ def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g
     """Train a learned sampler (GAT-CVAE or PointNet++-CVAE) on data from rpo datagen."""
     from .learning.cli import train_command
 
-    res = train_command(skill=skill, model=model, data=data, out=out_dir, epochs=epochs, batch_size=batch_size,
+    res = train_command(skill=skill, model=model, data=data if len(data) > 1 else data[0], out=out_dir, epochs=epochs, batch_size=batch_size,
                         resume=resume, seed=seed, lr=lr, val_fraction=val_fraction, patience=patience)
     out.print(f"trained {model} for {skill}: {res.epochs_run} epochs, best validation loss {res.best_loss:.4f} "
               f"(epoch {res.best_epoch}){' — stopped early' if res.stopped_early else ''}; checkpoints in {res.out_dir}/")

@@ -8,16 +8,34 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Sequence
 
 from ..errors import RpoError
 from . import VARIANTS, default_run_dir, mirror_skill
 
 
-def train_command(skill: str, model: str = "joint_mask", data: str | Path | None = None,
+def _check_folder(data: Path, skill: str) -> None:
+    if not data.is_dir():
+        raise RpoError(f"data folder {data} does not exist")
+    manifest = data / "manifest.json"
+    if not manifest.is_file():
+        raise RpoError(f"{data} is not a dataset folder (no manifest.json); make one with 'rpo datagen'")
+    try:
+        recorded = json.loads(manifest.read_text()).get("skill", "")
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RpoError(f"{manifest}: unreadable ({exc})") from None
+    if skill not in (recorded, mirror_skill(recorded)):
+        raise RpoError(f"{data} holds data of skill {recorded!r}; it can train {recorded!r}"
+                       + (f" or {mirror_skill(recorded)!r}" if mirror_skill(recorded) != recorded else "")
+                       + f", not {skill!r}")
+
+
+def train_command(skill: str, model: str = "joint_mask", data: str | Path | Sequence[str | Path] | None = None,
                   out: str | Path | None = None, epochs: int = 100, batch_size: int = 64, resume: bool = False,
                   seed: int = 0, lr: float = 1e-3, val_fraction: float = 0.1, patience: int = 10,
                   progress: bool = True, threads: int | None = None):
-    """Train ``model`` for ``skill`` on the dataset folder ``data``; returns the
+    """Train ``model`` for ``skill`` on the dataset folder ``data`` (or several folders,
+    whose samples are concatenated: :class:`~rpo_framework.learning.data.SkillDataset`); returns the
     :class:`~rpo_framework.learning.train.TrainResult`.
 
     ``threads`` sets torch's intra-op threads (default: the CPUs available).
@@ -34,22 +52,12 @@ def train_command(skill: str, model: str = "joint_mask", data: str | Path | None
         raise RpoError(f"unknown model {model!r}; choose one of {', '.join(VARIANTS)}")
     if not skill:
         raise RpoError("--skill is required")
-    if data is None:
+    if data is None or (not isinstance(data, (str, Path)) and len(data) == 0):
         raise RpoError("--data is required: a dataset folder written by 'rpo datagen'")
-    data = Path(data)
-    if not data.is_dir():
-        raise RpoError(f"data folder {data} does not exist")
-    manifest = data / "manifest.json"
-    if not manifest.is_file():
-        raise RpoError(f"{data} is not a dataset folder (no manifest.json); make one with 'rpo datagen'")
-    try:
-        recorded = json.loads(manifest.read_text()).get("skill", "")
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RpoError(f"{manifest}: unreadable ({exc})") from None
-    if skill not in (recorded, mirror_skill(recorded)):
-        raise RpoError(f"{data} holds data of skill {recorded!r}; it can train {recorded!r}"
-                       + (f" or {mirror_skill(recorded)!r}" if mirror_skill(recorded) != recorded else "")
-                       + f", not {skill!r}")
+    folders = [Path(d) for d in ([data] if isinstance(data, (str, Path)) else data)]
+    for folder in folders:
+        _check_folder(folder, skill)
+    data = folders[0] if len(folders) == 1 else folders
     if epochs < 1:
         raise RpoError(f"--epochs must be >= 1, got {epochs}")
     if batch_size < 1:

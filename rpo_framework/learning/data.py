@@ -162,8 +162,47 @@ def reflect_sample(sample: Sample) -> Sample:
 # -------------------------------------------------------------------------------- dataset
 
 
+#: Object ids of the ``i``-th folder of a multi-folder :class:`SkillDataset` are offset by
+#: ``i * OBJECT_ID_STRIDE`` (folders made with the same seed reuse ids for other cuboids).
+OBJECT_ID_STRIDE = 10**12
+
+
+def _load_folder(root: Path, verify: bool) -> dict[str, Any]:
+    """The arrays and metadata of one dataset folder."""
+    manifest = read_manifest(root)
+    source_arms = list(manifest.get("arms") or [])
+    if not source_arms or any(a not in ARMS for a in source_arms):
+        raise RpoError(f"{root}: manifest has no valid 'arms' (got {source_arms!r})")
+    points, T_o, T_pc, mask, obj = [], [], [], [], []
+    for entry in manifest.get("shards", []):
+        path = root / entry["file"]
+        if not path.is_file():
+            raise RpoError(f"{root}: shard {entry['file']} listed in manifest.json is missing")
+        if verify and entry.get("sha256") and sha256_of(path) != entry["sha256"]:
+            raise RpoError(f"{path}: sha256 does not match manifest.json (corrupt or replaced shard)")
+        a, meta = read_shard(path)
+        if list(meta.get("arms", source_arms)) != source_arms:
+            raise RpoError(f"{path}: arms {meta.get('arms')} differ from the manifest's {source_arms}")
+        if len(a["seed"]) == 0:
+            continue
+        points.append(a["points_ds"].astype(np.float64))
+        T_o.append(a["T_o"])
+        T_pc.append(a["T_pc"])
+        mask.append(a["mask"])
+        obj.append(a["object_id"])
+    if not points:
+        raise RpoError(f"{root}: the dataset has no samples")
+    n_points = {p.shape[1] for p in points}
+    if len(n_points) != 1:
+        raise RpoError(f"{root}: shards have different cloud sizes {sorted(n_points)}")
+    return {"root": root, "manifest": manifest, "arms": source_arms, "skill": str(manifest.get("skill", "")),
+            "sha256": hashlib.sha256((root / "manifest.json").read_bytes()).hexdigest(),
+            "points": np.concatenate(points), "T_o": np.concatenate(T_o), "T_pc": np.concatenate(T_pc),
+            "mask": np.concatenate(mask).astype(bool), "object_id": np.concatenate(obj).astype(np.int64)}
+
+
 class SkillDataset(Dataset):
-    r"""All samples of a dataset folder as network inputs and targets.
+    r"""All samples of one or more dataset folders as network inputs and targets.
 
     Every item is a dict of tensors: ``x_bar`` :math:`(N, 6)` float32, ``T_o``
     :math:`(7,)`, ``T_pc`` :math:`(A, 7)`, ``mask`` :math:`(N,)` float32 (1 for points
@@ -171,7 +210,11 @@ class SkillDataset(Dataset):
     stacked tensors are in :attr:`tensors` for fast batching.
 
     Args:
-        root (str or Path): Dataset folder (``manifest.json`` and shards).
+        root (str or Path, or a list of them): Dataset folder(s) (``manifest.json`` and
+            shards). Several folders (e.g. runs with different ``--size-range``) must hold
+            the same skill, arms, cloud size and mask threshold; their samples are
+            concatenated and the object ids of folder ``i`` offset by
+            ``i * OBJECT_ID_STRIDE`` so that objects stay distinct in the split.
         reflect (bool, optional): Mirror every sample (:func:`reflect_sample`), e.g. to
             train ``pull_left`` from ``pull_right`` data; :attr:`skill` and :attr:`arms`
             are then the mirrored ones. (default: :obj:`False`)
@@ -179,46 +222,43 @@ class SkillDataset(Dataset):
             (default: :obj:`True`)
 
     Raises:
-        RpoError: when the folder is not a dataset, a shard is missing or corrupt, or
-            the samples are empty or inconsistent.
+        RpoError: when a folder is not a dataset, a shard is missing or corrupt, the
+            samples are empty or inconsistent, or the folders do not fit together.
     """
 
-    def __init__(self, root: str | Path, reflect: bool = False, verify: bool = True):
+    def __init__(self, root: str | Path | Sequence[str | Path], reflect: bool = False, verify: bool = True):
         super().__init__()
-        self.root = Path(root)
-        self.manifest: dict[str, Any] = read_manifest(self.root)
-        self.manifest_sha256 = hashlib.sha256((self.root / "manifest.json").read_bytes()).hexdigest()
+        roots = [Path(r) for r in ([root] if isinstance(root, (str, Path)) else root)]
+        if not roots:
+            raise RpoError("no dataset folder given")
+        self.roots: list[Path] = roots
+        self.root = roots[0]
+        parts = [_load_folder(r, verify) for r in roots]
+        first = parts[0]
+        for p in parts[1:]:
+            for what, key in (("skill", "skill"), ("arms", "arms")):
+                if p[key] != first[key]:
+                    raise RpoError(f"{p['root']}: {what} {p[key]!r} differs from {first['root']}'s {first[key]!r}")
+            if p["points"].shape[1] != first["points"].shape[1]:
+                raise RpoError(f"{p['root']}: clouds of {p['points'].shape[1]} points, {first['root']} has "
+                               f"{first['points'].shape[1]}")
+            if p["manifest"].get("mask_threshold") != first["manifest"].get("mask_threshold"):
+                raise RpoError(f"{p['root']}: mask threshold {p['manifest'].get('mask_threshold')} differs from "
+                               f"{first['root']}'s {first['manifest'].get('mask_threshold')}")
+        self.manifest: dict[str, Any] = first["manifest"]
+        self._parts = [{"path": str(p["root"].resolve()), "manifest_sha256": p["sha256"], "samples": len(p["points"]),
+                        "objects": int(len(np.unique(p["object_id"]))),
+                        "size_range": p["manifest"].get("size_range")} for p in parts]
+        self.manifest_sha256 = first["sha256"] if len(parts) == 1 else \
+            hashlib.sha256(",".join(p["sha256"] for p in parts).encode()).hexdigest()
         self.reflected = bool(reflect)
-        source_arms = list(self.manifest.get("arms") or [])
-        if not source_arms or any(a not in ARMS for a in source_arms):
-            raise RpoError(f"{self.root}: manifest has no valid 'arms' (got {source_arms!r})")
-        self.source_skill = str(self.manifest.get("skill", ""))
-        points, T_o, T_pc, mask, obj = [], [], [], [], []
-        for entry in self.manifest.get("shards", []):
-            path = self.root / entry["file"]
-            if not path.is_file():
-                raise RpoError(f"{self.root}: shard {entry['file']} listed in manifest.json is missing")
-            if verify and entry.get("sha256") and sha256_of(path) != entry["sha256"]:
-                raise RpoError(f"{path}: sha256 does not match manifest.json (corrupt or replaced shard)")
-            a, meta = read_shard(path)
-            if list(meta.get("arms", source_arms)) != source_arms:
-                raise RpoError(f"{path}: arms {meta.get('arms')} differ from the manifest's {source_arms}")
-            if len(a["seed"]) == 0:
-                continue
-            points.append(a["points_ds"].astype(np.float64))
-            T_o.append(a["T_o"])
-            T_pc.append(a["T_pc"])
-            mask.append(a["mask"])
-            obj.append(a["object_id"])
-        if not points:
-            raise RpoError(f"{self.root}: the dataset has no samples")
-        n_points = {p.shape[1] for p in points}
-        if len(n_points) != 1:
-            raise RpoError(f"{self.root}: shards have different cloud sizes {sorted(n_points)}")
-        P = np.concatenate(points)
-        To = np.concatenate(T_o)
-        Tpc = np.concatenate(T_pc)
-        M = np.concatenate(mask).astype(bool)
+        source_arms = first["arms"]
+        self.source_skill = first["skill"]
+        P = np.concatenate([p["points"] for p in parts])
+        To = np.concatenate([p["T_o"] for p in parts])
+        Tpc = np.concatenate([p["T_pc"] for p in parts])
+        M = np.concatenate([p["mask"] for p in parts])
+        obj = np.concatenate([p["object_id"] + i * OBJECT_ID_STRIDE for i, p in enumerate(parts)])
         arms = source_arms
         if self.reflected:
             P, To, Tpc = reflect_points(P), reflect_subgoal(To), reflect_contact(Tpc)
@@ -235,7 +275,7 @@ class SkillDataset(Dataset):
             "T_pc": torch.as_tensor(contact_to_centred(Tpc, c[:, None, :]), dtype=torch.float32),
             "mask": torch.as_tensor(M, dtype=torch.float32),
             "centroid": torch.as_tensor(c, dtype=torch.float32),
-            "object_id": torch.as_tensor(np.concatenate(obj), dtype=torch.long),
+            "object_id": torch.as_tensor(obj, dtype=torch.long),
         }
 
     def __len__(self) -> int:
@@ -249,9 +289,10 @@ class SkillDataset(Dataset):
         return self.tensors["object_id"].numpy()
 
     def describe(self) -> dict[str, Any]:
-        """What a checkpoint records about its training data."""
-        return {
-            "path": str(self.root.resolve()),
+        """What a checkpoint records about its training data (with several folders, the
+        ``manifest_sha256`` is that of their manifests' hashes and ``datasets`` lists each)."""
+        info = {
+            "path": self._parts[0]["path"] if len(self._parts) == 1 else [p["path"] for p in self._parts],
             "manifest_sha256": self.manifest_sha256,
             "source_skill": self.source_skill,
             "reflected": self.reflected,
@@ -261,9 +302,13 @@ class SkillDataset(Dataset):
             "mask_threshold": self.manifest.get("mask_threshold"),
             "format_version": self.manifest.get("format_version"),
         }
+        if len(self._parts) > 1:
+            info["datasets"] = [dict(p) for p in self._parts]
+        return info
 
     def __repr__(self) -> str:
-        return (f"{self.__class__.__name__}({self.root}, skill={self.skill}, arms={self.arms}, samples={len(self)}, "
+        where = self.root if len(self.roots) == 1 else [str(r) for r in self.roots]
+        return (f"{self.__class__.__name__}({where}, skill={self.skill}, arms={self.arms}, samples={len(self)}, "
                 f"reflected={self.reflected})")
 
 

@@ -26,7 +26,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -66,9 +66,10 @@ def available_cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def resolve_dataset(skill: str, data_dir: str | Path) -> SkillDataset:
-    """The dataset of ``data_dir`` for ``skill``: as is when recorded for ``skill``,
-    mirrored when recorded for its mirror image (``pull_right`` data for ``pull_left``)."""
+def resolve_dataset(skill: str, data_dir: str | Path | Sequence[str | Path]) -> SkillDataset:
+    """The dataset of ``data_dir`` (one folder or several) for ``skill``: as is when
+    recorded for ``skill``, mirrored when recorded for its mirror image (``pull_right``
+    data for ``pull_left``)."""
     data = SkillDataset(data_dir, reflect=False)
     if data.source_skill == skill:
         return data
@@ -155,7 +156,7 @@ def plot_history(path: Path, history: list[dict[str, float]]) -> None:
 PLOT_INTERVAL_S = 30.0
 
 
-def train(skill: str, model_variant: str, data_dir: str | Path, out_dir: str | Path, epochs: int = 100,
+def train(skill: str, model_variant: str, data_dir: str | Path | Sequence[str | Path], out_dir: str | Path, epochs: int = 100,
           batch_size: int = 64, lr: float = 1e-3, val_fraction: float = 0.1, patience: int | None = 10,
           seed: int = 0, resume: bool = False, progress: bool = True, *,
           model_options: Mapping[str, Any] | None = None, loss_weights: Mapping[str, float] | None = None,
@@ -165,7 +166,7 @@ def train(skill: str, model_variant: str, data_dir: str | Path, out_dir: str | P
     Args:
         skill: skill name; the dataset must be of this skill or of its mirror image.
         model_variant: ``joint_mask``, ``joint_trans``, ``indep_mask`` or ``pointnet``.
-        data_dir: dataset folder of ``rpo datagen``.
+        data_dir: dataset folder of ``rpo datagen``, or a list of them (concatenated).
         out_dir: run folder (created); must not hold a run unless ``resume``.
         epochs: total epochs (a resumed run continues up to this number).
         batch_size, lr: mini-batch size and Adam learning rate.
@@ -291,7 +292,7 @@ def _resume_model(out_dir: Path, variant: str, skill: str, data: SkillDataset,
     recorded = card.get("dataset", {}).get("manifest_sha256")
     if recorded and recorded != data.manifest_sha256:
         raise RpoError(f"cannot resume {out_dir}: it was trained on a different dataset (manifest sha256 "
-                       f"{recorded[:12]}..., {data.root} has {data.manifest_sha256[:12]}...); start a new run")
+                       f"{recorded[:12]}..., the data given has {data.manifest_sha256[:12]}...); start a new run")
     if bool(card.get("dataset", {}).get("reflected")) != data.reflected:
         raise RpoError(f"cannot resume {out_dir}: the run was trained with reflected={not data.reflected}")
     return model, card

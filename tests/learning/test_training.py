@@ -60,6 +60,26 @@ def test_dataset_targets_map_back_to_the_recorded_poses(grasp_data):
     assert torch.equal(item["mask"].bool(), torch.as_tensor(s.mask))
 
 
+def test_several_folders_make_one_dataset(pull_data, grasp_data, tmp_path):
+    from learning_synthetic import make_dataset
+
+    other = make_dataset(tmp_path / "pull_right", "pull_right", seed=5)
+    one, two = SkillDataset(pull_data), SkillDataset([pull_data, other])
+    assert len(two) == len(one) + len(SkillDataset(other))
+    ids = two.object_ids
+    assert len(np.unique(ids)) == len(np.unique(one.object_ids)) + len(np.unique(SkillDataset(other).object_ids))
+    info = two.describe()
+    assert [d["samples"] for d in info["datasets"]] == [len(one), len(SkillDataset(other))]
+    assert info["manifest_sha256"] not in (one.manifest_sha256, SkillDataset(other).manifest_sha256)
+    assert SkillDataset([pull_data]).describe() == one.describe()  # a list of one is the folder
+    with pytest.raises(RpoError, match="differs from"):
+        SkillDataset([pull_data, grasp_data])
+    res = train_command("pull_right", data=[pull_data, other], out=tmp_path / "run", epochs=1, progress=False,
+                        threads=1)
+    card = json.loads((res.out_dir / "best.json").read_text())
+    assert card["dataset"]["samples"] == len(two) and len(card["dataset"]["datasets"]) == 2
+
+
 def test_split_by_object_has_no_shared_objects(pull_data):
     data = SkillDataset(pull_data)
     tr, va = split_by_object(data, 0.34, seed=3)
