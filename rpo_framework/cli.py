@@ -198,7 +198,7 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
         bar = prog.add_task(f"{skill}: kept", total=samples, info="")
 
         def on_progress(c: dict) -> None:
-            rate = c["kept"] / max(c["attempts"], 1)
+            rate = c.get("new_kept", c["kept"]) / max(c["attempts"], 1)
             eta = f"ETA {c['eta_s'] / 60:.0f} min" if c.get("eta_s") else "ETA -"
             prog.update(bar, completed=min(c["kept"], samples),
                         info=f"attempts {c['attempts']}, success {100 * rate:.0f}%, {c['per_min']:.1f}/min, {eta}")

@@ -252,7 +252,10 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
             done.add(i)
     todo = [i for i in range(n_shards) if i not in done]
     t0 = time.time()
-    counters = {"attempts": 0, "kept": sum(s["samples"] for s in manifest["shards"]), "target": samples}
+    # "kept" counts the dataset's samples (a resumed run starts from those it has);
+    # "new_kept" and "attempts" this run's, which the success rate and samples per minute use
+    counters = {"attempts": 0, "kept": sum(s["samples"] for s in manifest["shards"]), "new_kept": 0,
+                "target": samples}
 
     def record(entry: dict) -> None:
         manifest["shards"].append(entry)
@@ -263,9 +266,10 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
     def tick(attempts: int, kept: int) -> None:
         counters["attempts"] += attempts
         counters["kept"] += kept
+        counters["new_kept"] += kept
         if on_progress:
             el = time.time() - t0
-            rate = counters["kept"] / el * 60 if el > 0 else 0.0
+            rate = counters["new_kept"] / el * 60 if el > 0 else 0.0
             on_progress({**counters, "elapsed_s": el, "per_min": rate,
                          "eta_s": (samples - counters["kept"]) / (rate / 60) if rate > 0 else None})
 

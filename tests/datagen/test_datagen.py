@@ -37,8 +37,11 @@ def test_shards_are_valid_and_labels_true(dataset):
 def test_resume_after_interruption_gives_the_same_samples(dataset, tmp_path):
     # an "interrupted" run: only the first shard was made
     generate("pull_right", 1, tmp_path, workers=1, seed=3, shard_size=1)
-    generate("pull_right", 2, tmp_path, workers=1, seed=3, shard_size=1, resume=True)
+    events = []
+    generate("pull_right", 2, tmp_path, workers=1, seed=3, shard_size=1, resume=True, on_progress=events.append)
     assert len(read_manifest(tmp_path)["shards"]) == 2
+    # progress: the dataset's total, but rates from this run's samples only
+    assert events[-1]["kept"] == 2 and events[-1]["new_kept"] == 1 and events[-1]["attempts"] >= 1
     a = [x for p in shard_paths(dataset) for x in iter_samples(p)]
     b = [x for p in shard_paths(tmp_path) for x in iter_samples(p)]
     assert [x.seed for x in a] == [x.seed for x in b]
