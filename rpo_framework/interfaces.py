@@ -189,7 +189,9 @@ class Robot(abc.ABC):
     * ``compliance_travel(arm)`` -- the palm compliance's travel in metres;
     * ``ik_local(poses, seeds)`` -- local IK of several arms in one call (``{arm: q or None}``);
     * ``ik_batch(arm, T, seeds, iters, patience)`` -- batched damped least squares from many
-      seeds, the converged rows (unverified).
+      seeds, the converged rows (unverified);
+    * ``kinematics_key`` -- a hashable, equal for robots with the same kinematics and limits
+      (FeasibleMotion identifies each arm once per key instead of once per scene).
     """
 
     arms: ClassVar[tuple[str, ...]] = ARMS
