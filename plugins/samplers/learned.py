@@ -206,6 +206,7 @@ class _CVAESampler(Sampler):
 
         surface = context.target_surface or cloud.surface or "table"
         mask_prob = out.get("mask")
+        crop = None  # the surface cloud around a point, built on first use (one KD-tree per batch)
         results: list[SkillParams] = []
         for i in range(n):
             info: dict[str, Any] = {"sampler": self.name, "variant": self.settings["variant"],
@@ -221,7 +222,11 @@ class _CVAESampler(Sampler):
                     mask = mask_prob[i] > self.settings["mask_threshold"]
             elif mask_prob is not None:
                 pred = subgoal_from_centred(out["T_o"][i], c)
-                T_o, mask, reg = self._register_mask(points, c, pred, mask_prob[i], context, surface)
+                if crop is None:  # the predicted planar positions of the centroid, all proposals
+                    preds = subgoal_from_centred(out["T_o"], c)
+                    xys = (np.einsum("nij,j->ni", preds[:, :3, :3], c) + preds[:, :3, 3])[:, :2]
+                    crop = self._cropper(context.surface_points.get(surface) if surface is not None else None, xys)
+                T_o, mask, reg = self._register_mask(points, c, pred, mask_prob[i], context, surface, crop)
                 info.update(reg)
             else:
                 T_o = subgoal_from_centred(out["T_o"][i], c)
@@ -250,12 +255,34 @@ class _CVAESampler(Sampler):
             return None
         return transform_points(T_o, points)[:, 2] - top < MASK_THRESHOLD
 
+    def _cropper(self, target: np.ndarray | None, xys: np.ndarray | None = None):
+        """``crop(xy)``: the points of the surface cloud ``target`` within
+        ``icp_crop_radius`` of ``xy`` (the whole cloud when fewer than 10 are), or ``None``
+        without a usable cloud. Given all the ``xys`` (K, 2) it will be asked for, the cloud
+        is first cut to their bounding box (one pass over the cloud per batch)."""
+        if target is None or len(target) < 10:
+            return lambda xy: None
+        r = float(self.settings["icp_crop_radius"])
+        sub = target
+        if xys is not None and len(xys):
+            lo, hi = np.min(xys, axis=0) - r, np.max(xys, axis=0) + r
+            sub = target[np.all((target[:, :2] >= lo) & (target[:, :2] <= hi), axis=1)]
+
+        def crop(xy: np.ndarray) -> np.ndarray:
+            d = sub[:, :2] - xy
+            near = sub[np.einsum("ij,ij->i", d, d) < r * r]
+            return near if len(near) >= 10 else target
+
+        return crop
+
     def _register_mask(self, points: np.ndarray, c: np.ndarray, pred: np.ndarray, prob: np.ndarray,
-                       context: SampleContext, surface: str | None):
-        """Subgoal from the predicted mask: ICP of the masked points onto the surface cloud,
-        keeping the predicted planar position of the centroid."""
+                       context: SampleContext, surface: str | None, crop=None):
+        """Subgoal from the predicted mask: ICP of the masked points onto the surface cloud
+        (``crop(xy)``, from :meth:`_cropper`), keeping the predicted planar position of the
+        centroid."""
         s = self.settings
         target = context.surface_points.get(surface) if surface is not None else None
+        crop = crop or self._cropper(target)
         top = self._surface_height(context, surface, target)
         if top is None:
             raise RpoError(f"{self.name} sampler: surface {surface!r} has neither a point cloud nor a geometry "
@@ -266,10 +293,7 @@ class _CVAESampler(Sampler):
             mask[np.argsort(prob)[-int(s["min_mask_points"]):]] = True
         src = points[mask]
         xy = (pred[:3, :3] @ c + pred[:3, 3])[:2]  # predicted planar position of the centroid
-        local = None
-        if target is not None and len(target) >= 10:
-            near = target[np.linalg.norm(target[:, :2] - xy, axis=1) < s["icp_crop_radius"]]
-            local = near if len(near) >= 10 else target
+        local = crop(xy)
 
         best = None
         for name in s["icp_inits"]:
