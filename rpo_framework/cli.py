@@ -221,12 +221,14 @@ def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g
           patience: int = typer.Option(10, help="Epochs without validation improvement before stopping."),
           val_fraction: float = typer.Option(0.1, help="Fraction of objects held out for validation."),
           seed: int = typer.Option(0, help="Seed of the split, initialisation and batches."),
-          resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint in --out.")) -> None:
+          resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint in --out."),
+          loss: Optional[List[str]] = typer.Option(None, "--loss", help="Loss weight KEY=VALUE (position, orientation, mask, kl, subgoal, contact); repeatable.")) -> None:
     """Train a learned sampler (GAT-CVAE or PointNet++-CVAE) on data from rpo datagen."""
     from .learning.cli import train_command
 
     res = train_command(skill=skill, model=model, data=data if len(data) > 1 else data[0], out=out_dir, epochs=epochs, batch_size=batch_size,
-                        resume=resume, seed=seed, lr=lr, val_fraction=val_fraction, patience=patience)
+                        resume=resume, seed=seed, lr=lr, val_fraction=val_fraction, patience=patience,
+                        loss_weights=loss)
     out.print(f"trained {model} for {skill}: {res.epochs_run} epochs, best validation loss {res.best_loss:.4f} "
               f"(epoch {res.best_epoch}){' — stopped early' if res.stopped_early else ''}; checkpoints in {res.out_dir}/")
 

@@ -45,11 +45,13 @@ Settings (all optional):
     than ``min_mask_points`` do, the most probable ones are used.
 ``contact`` (``random``), ``icp_inits`` (``[pitch, predicted, mask_normal]``),
 ``icp_max_distance`` (0.02 m), ``icp_crop_radius`` (0.15 m).
-``torch_threads`` (``None``)
+``torch_threads`` (``1``)
     Intra-op threads for the forward pass (restored afterwards); ``None`` keeps torch's
-    setting. One thread is slower on an idle machine (about 11 ms instead of 4 ms for 15
-    proposals) but does not stall when other processes compete for the cores, where two
-    OpenMP threads can take hundreds of milliseconds.
+    setting. One thread is somewhat slower on an idle machine (about 20 instead of 15 ms
+    per 15 grasp-reorient proposals with ICP, ``benchmarks/sampler.py``) but does not stall
+    when other processes compete for the cores: planning ``tasks/pull_grasp.yaml`` for 60 s
+    beside a 2-worker ``rpo datagen`` drew 12,410 samples with one thread and 2,090 with
+    torch's default of two (sampling took 11 s and 53 s of the minute).
 
 Torch is imported on first use, so registering the plugin costs nothing.
 """
@@ -79,7 +81,7 @@ _SETTINGS: dict[str, Any] = {
     "icp_inits": list(_ICP_INITS),
     "icp_max_distance": 0.02,
     "icp_crop_radius": 0.15,
-    "torch_threads": None,
+    "torch_threads": 1,
 }
 #: Points more than this far below the surface count as penetrating it (ICP scoring).
 _PENETRATION_TOL = 0.005

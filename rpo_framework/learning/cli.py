@@ -33,12 +33,14 @@ def _check_folder(data: Path, skill: str) -> None:
 def train_command(skill: str, model: str = "joint_mask", data: str | Path | Sequence[str | Path] | None = None,
                   out: str | Path | None = None, epochs: int = 100, batch_size: int = 64, resume: bool = False,
                   seed: int = 0, lr: float = 1e-3, val_fraction: float = 0.1, patience: int = 10,
-                  progress: bool = True, threads: int | None = None):
+                  progress: bool = True, threads: int | None = None, loss_weights: Sequence[str] | dict | None = None):
     """Train ``model`` for ``skill`` on the dataset folder ``data`` (or several folders,
     whose samples are concatenated: :class:`~rpo_framework.learning.data.SkillDataset`); returns the
     :class:`~rpo_framework.learning.train.TrainResult`.
 
     ``threads`` sets torch's intra-op threads (default: the CPUs available).
+    ``loss_weights`` overrides :class:`~rpo_framework.learning.losses.LossWeights`, as a
+    mapping or as ``KEY=VALUE`` strings (``rpo train --loss kl=0.1``).
     ``out`` defaults to the run folder the samplers load by default,
     ``<models>/<model>/<skill>`` (:func:`rpo_framework.learning.default_run_dir`).
     The dataset must be of ``skill`` or of its mirror image (``pull_right`` data train
@@ -70,7 +72,30 @@ def train_command(skill: str, model: str = "joint_mask", data: str | Path | Sequ
     if resume and not (out / "last.json").is_file():
         raise RpoError(f"--resume: {out} holds no run to resume (no last.json)")
 
+    weights = _parse_weights(loss_weights)
+
     from .train import train
 
     return train(skill, model, data, out, epochs=epochs, batch_size=batch_size, lr=lr, val_fraction=val_fraction,
-                 patience=patience, seed=seed, resume=resume, progress=progress, num_threads=threads)
+                 patience=patience, seed=seed, resume=resume, progress=progress, num_threads=threads,
+                 loss_weights=weights)
+
+
+def _parse_weights(values: Sequence[str] | dict | None) -> dict[str, float] | None:
+    if not values:
+        return None
+    if isinstance(values, dict):
+        return {str(k): float(v) for k, v in values.items()}
+    from .losses import LossWeights
+
+    known = sorted(LossWeights().as_dict())
+    out: dict[str, float] = {}
+    for item in values:
+        key, sep, val = str(item).partition("=")
+        if not sep or key.strip() not in known:
+            raise RpoError(f"--loss takes KEY=VALUE with KEY one of {', '.join(known)}; got {item!r}")
+        try:
+            out[key.strip()] = float(val)
+        except ValueError:
+            raise RpoError(f"--loss {key.strip()}: {val!r} is not a number") from None
+    return out
