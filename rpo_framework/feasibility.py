@@ -180,7 +180,9 @@ class FeasibilitySettings:
         joint_limit_margin: keep joints this far (rad) inside their limits.
         fd_step: finite-difference step (rad) of the numerical Jacobian.
         start_attempts: how many start configurations (distinct IK solutions, best first)
-            stage 2 tries before it gives up.
+            stage 2 tries the whole path from before it gives up.
+        segment_retries: when tracking a segment fails, how many IK solutions at its far
+            end it is tracked towards again.
     """
 
     max_joint_jump: float = 0.6
@@ -191,6 +193,7 @@ class FeasibilitySettings:
     joint_limit_margin: float = 1e-3
     fd_step: float = 1e-4
     start_attempts: int = 2
+    segment_retries: int = 2
 
 
 # ------------------------------------------------------------------------------- helpers
@@ -789,7 +792,7 @@ def _path(motion: CartesianMotion, robot: Robot, world: _World, backend: Backend
             # retry with seeds interpolated towards IK solutions at the segment's far end.
             far = seg.n_waypoints - 1 if direction > 0 else 0
             ends = _FreeConfigurations(robot, arms, {a: seg.palm[a][far] for a in arms}, prev, prev, seg.allow)
-            for q_end in itertools.islice(iter(ends), st.start_attempts):
+            for q_end in itertools.islice(iter(ends), st.segment_retries):
                 Q2 = _track(robot, arms, seg, prev, direction, st, lo, hi, toward=q_end)
                 if not isinstance(Q2, str):
                     Q = Q2
