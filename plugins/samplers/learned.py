@@ -26,7 +26,11 @@ the model's), then:
 * ``joint_trans`` models on SE(3) skills use the predicted transform directly (the
   paper's ablation).
 * On the final step (``context.fixed_subgoal`` set) only the contacts are used; the
-  subgoal is the fixed one.
+  subgoal is the fixed one. The joint models tie contacts to the subgoal through the
+  latent, so ``fixed_subgoal_oversample`` (8) times ``n`` latents are decoded and the ``n``
+  whose own predicted subgoal is nearest the fixed one (rotation angle plus centroid
+  distance per 5 cm) give the contacts: contacts for a reorientation about another axis
+  rarely fit the required one.
 
 Settings (all optional):
 
@@ -45,6 +49,9 @@ Settings (all optional):
     than ``min_mask_points`` do, the most probable ones are used.
 ``contact`` (``random``), ``icp_inits`` (``[pitch, predicted, mask_normal]``),
 ``icp_max_distance`` (0.02 m), ``icp_crop_radius`` (0.15 m).
+``latent_scale`` (``1.0``)
+    Latents are drawn from ``N(0, s^2 I)`` with ``s = latent_scale``: the paper's prior at
+    1; above 1 the proposals spread wider (a sampling temperature).
 ``torch_threads`` (``1``)
     Intra-op threads for the forward pass (restored afterwards); ``None`` keeps torch's
     setting. One thread is somewhat slower on an idle machine (about 20 instead of 15 ms
@@ -82,6 +89,8 @@ _SETTINGS: dict[str, Any] = {
     "icp_max_distance": 0.02,
     "icp_crop_radius": 0.15,
     "torch_threads": 1,
+    "latent_scale": 1.0,
+    "fixed_subgoal_oversample": 8,
 }
 #: Points more than this far below the surface count as penetrating it (ICP scoring).
 _PENETRATION_TOL = 0.005
@@ -95,6 +104,16 @@ def _average_quaternion(q: np.ndarray) -> np.ndarray:
     """Rotation average of unit quaternions (P, 4): principal eigenvector of sum q q^T."""
     _, v = np.linalg.eigh(q.T @ q)
     return v[:, -1]
+
+
+def _nearest_subgoals(T: np.ndarray, T_fixed: np.ndarray, c: np.ndarray, n: int) -> np.ndarray:
+    """Indices of the ``n`` transforms of ``T`` (M, 4, 4) nearest ``T_fixed``: rotation
+    angle (rad) plus the distance (per 5 cm) between where each puts the centroid ``c``."""
+    R = np.einsum("mji,jk->mik", T[:, :3, :3], T_fixed[:3, :3])  # R_m^T R_fixed
+    ang = np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0))
+    where = np.einsum("mij,j->mi", T[:, :3, :3], c) + T[:, :3, 3]
+    dist = np.linalg.norm(where - (T_fixed[:3, :3] @ c + T_fixed[:3, 3]), axis=1)
+    return np.argsort(ang + dist / 0.05, kind="stable")[:n]
 
 
 class _CVAESampler(Sampler):
@@ -120,6 +139,14 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: mask_threshold must be in (0, 1)")
         if int(merged["min_mask_points"]) < 3:
             raise RpoError(f"{self.name} sampler: min_mask_points must be at least 3")
+        try:
+            scale = float(merged["latent_scale"])
+        except (TypeError, ValueError):
+            scale = float("nan")
+        if not 0.0 < scale <= 10.0:
+            raise RpoError(f"{self.name} sampler: latent_scale must be a number in (0, 10], got {merged['latent_scale']!r}")
+        if not isinstance(merged["fixed_subgoal_oversample"], int) or merged["fixed_subgoal_oversample"] < 1:
+            raise RpoError(f"{self.name} sampler: fixed_subgoal_oversample must be a positive integer")
         threads = merged["torch_threads"]
         if threads is not None and (not isinstance(threads, int) or threads < 1):
             raise RpoError(f"{self.name} sampler: torch_threads must be a positive integer or null")
@@ -183,13 +210,21 @@ class _CVAESampler(Sampler):
         threads, previous = self.settings["torch_threads"], torch.get_num_threads()
         if threads is not None:
             torch.set_num_threads(threads)
+        fixed = context.fixed_subgoal
+        m = n * max(1, int(self.settings["fixed_subgoal_oversample"])) if fixed is not None else n
         try:
-            out = {k: v.numpy().astype(float) for k, v in model.sample(x_bar, n, generator).items()}
+            scale = float(self.settings["latent_scale"])
+            latents = m if scale == 1.0 else scale * torch.randn(m, model.latent_channels, generator=generator)
+            out = {k: v.numpy().astype(float) for k, v in model.sample(x_bar, latents, generator).items()}
         finally:
             if threads is not None:
                 torch.set_num_threads(previous)
 
         from rpo_framework.learning.data import contact_from_centred, subgoal_from_centred
+
+        if m > n:  # keep the latents whose own subgoal is nearest the fixed one: their contacts suit it
+            out = {k: v[_nearest_subgoals(subgoal_from_centred(out["T_o"], c), np.asarray(fixed, float), c, n)]
+                   for k, v in out.items()}
 
         arms = list(card["arms"])
         T_pc_all = out["T_pc"]  # (n, P, A, 7)

@@ -173,3 +173,27 @@ def test_torch_threads_are_restored(trained_models):
     assert torch.get_num_threads() == before
     with pytest.raises(RpoError, match="torch_threads"):
         GATCVAESampler(torch_threads=0)
+
+
+def test_latent_scale_and_fixed_subgoal_oversampling(trained_models):
+    from rpo_plugins.samplers.learned import _nearest_subgoals
+
+    from rpo_framework.geometry import make_transform, rotation_about
+
+    # the nearest transforms: rotation angle plus centroid distance per 5 cm
+    c = np.array([0.4, 0.0, 0.05])
+    fixed = make_transform(rotation_about([0, 1, 0], np.pi / 2), [0.0, 0.0, 0.0])
+    T = np.stack([make_transform(rotation_about([0, 1, 0], a), [dx, 0, 0])
+                  for a, dx in [(0.0, 0.0), (np.pi / 2, 0.2), (np.pi / 2, 0.0), (1.4, 0.0)]])
+    assert list(_nearest_subgoals(T, fixed, c, 2)) == [2, 3]
+    # a wider prior spreads the proposals; the sampler draws z ~ N(0, s^2 I)
+    s, cloud = observed()
+    spread = {}
+    for scale in (1.0, 4.0):
+        props = GATCVAESampler(checkpoints=trained_models, latent_scale=scale).sample(cloud, PULL, context(), 40)
+        spread[scale] = np.std([p.T_o[:2, 3] for p in props], axis=0).sum()
+    assert spread[4.0] > spread[1.0]
+    with pytest.raises(RpoError, match="latent_scale"):
+        GATCVAESampler(latent_scale=0)
+    with pytest.raises(RpoError, match="fixed_subgoal_oversample"):
+        GATCVAESampler(fixed_subgoal_oversample=0)
