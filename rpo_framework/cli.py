@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import List, Optional, Tuple
 
 import typer
+import yaml
 from rich.console import Console
 from rich.table import Table
 
@@ -166,6 +167,8 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
             backend: str = typer.Option("pybullet", help="Backend plugin to simulate with."),
             size_range: Tuple[float, float] = typer.Option((0.05, 0.10), "--size-range",
                                                            help="Cuboid side lengths MIN MAX in metres (recorded in the manifest)."),
+            oracle_set: Optional[List[str]] = typer.Option(None, "--oracle-set",
+                                                           help="Oracle sampler setting KEY=VALUE (YAML value; recorded in the manifest); repeatable."),
             inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit.")) -> None:
     """Generate self-supervised training data from real skill executions (oracle sampler)."""
     import os
@@ -192,6 +195,12 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
     from .datagen.generate import check_size_range, generate
 
     size_range = check_size_range(size_range)
+    oracle_settings = {}
+    for item in oracle_set or []:
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise RpoError(f"--oracle-set takes KEY=VALUE, got {item!r}")
+        oracle_settings[key.strip()] = yaml.safe_load(val)
     workers = workers or os.cpu_count() or 1
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                   TimeElapsedColumn(), console=out) as prog:
@@ -205,7 +214,7 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
 
         man = generate(skill, samples, out_dir, workers=workers, executor=executor, address=address, seed=seed,
                        shard_size=shard_size, resume=resume, backend=backend, size_range=tuple(size_range),
-                       on_progress=on_progress)
+                       oracle_settings=oracle_settings, on_progress=on_progress)
     out.print(f"{man['samples']} samples of {skill} from {man['objects']} objects in {len(man['shards'])} shards "
               f"({man['attempts']} attempts) in {out_dir}/")
 

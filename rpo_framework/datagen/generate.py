@@ -109,8 +109,8 @@ def contact_mask(points: np.ndarray, T_o: np.ndarray, surface_top_z: float, thre
 
 
 def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, backend_name: str = "pybullet",
-            max_proposals: int | None = None,
-            size_range: tuple[float, float] = SIZE_RANGE) -> tuple[Sample | None, ShardStats]:
+            max_proposals: int | None = None, size_range: tuple[float, float] = SIZE_RANGE,
+            oracle_settings: dict[str, Any] | None = None) -> tuple[Sample | None, ShardStats]:
     """One attempt: random start pose, oracle proposals, FeasibleMotion, execution, label."""
     from ..registry import get_registry
     from ..task import parse_task
@@ -126,7 +126,7 @@ def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, ba
         backend.build_scene(task)
         backend.reset(seed)
         skill = reg.create("skill", skill_name, **SKILL_SETTINGS)
-        oracle = reg.create("sampler", "oracle")
+        oracle = reg.create("sampler", "oracle", **dict(oracle_settings or {}))
         obs = backend.observe()
         cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
                            root_id=object_id, surface="table")
@@ -175,8 +175,8 @@ def shard_seeds(seed: int, shard: int, n: int) -> list[int]:
 
 
 def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str, backend: str = "pybullet",
-               size_range: tuple[float, float] = SIZE_RANGE, max_attempts_factor: int = 30,
-               progress_queue: Any = None) -> dict[str, Any]:
+               size_range: tuple[float, float] = SIZE_RANGE, oracle_settings: dict[str, Any] | None = None,
+               max_attempts_factor: int = 30, progress_queue: Any = None) -> dict[str, Any]:
     """Generate and atomically write shard ``shard``; returns its manifest entry."""
     from ..registry import get_registry
 
@@ -192,7 +192,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
         if _orphaned():
             raise SystemExit("rpo datagen worker: the main process is gone")
         object_id = shard * 100_000 + k // ATTEMPTS_PER_OBJECT
-        sample, st = attempt(skill, s, object_id, reg, backend, size_range=size_range)
+        sample, st = attempt(skill, s, object_id, reg, backend, size_range=size_range, oracle_settings=oracle_settings)
         stats.add(st)
         used.append(s)
         if progress_queue is not None:
@@ -204,6 +204,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
     name = f"shard-{shard:05d}.npz"
     meta = {"skill": skill, "code_version": __version__, "mask_threshold": MASK_THRESHOLD, "shard": shard,
             "skill_settings": SKILL_SETTINGS, "size_range": list(size_range),
+            "oracle_settings": dict(oracle_settings or {}),
             "seed": seed, "attempt_seeds": used, "stats": stats.as_dict()}
     digest = write_shard(Path(out_dir) / name, kept, arms, meta)
     return {"file": name, "shard": shard, "samples": len(kept), "sha256": digest, "stats": stats.as_dict(),
@@ -213,6 +214,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
 def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, executor: str = "local",
              address: str | None = None, seed: int = 0, shard_size: int = 50, resume: bool = False,
              backend: str = "pybullet", size_range: tuple[float, float] = SIZE_RANGE,
+             oracle_settings: dict[str, Any] | None = None,
              on_progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
     """Generate ``samples`` kept samples of ``skill`` into ``out_dir`` (see module doc)."""
     from ..registry import get_registry
@@ -220,6 +222,8 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
     reg = get_registry()
     reg.get("skill", skill)
     size_range = check_size_range(size_range)
+    oracle_settings = dict(oracle_settings or {})
+    reg.create("sampler", "oracle", **oracle_settings)  # unknown or bad settings fail here
     out_dir = Path(out_dir)
     if out_dir.exists() and (out_dir / "manifest.json").exists() and not resume:
         raise RpoError(f"{out_dir} already holds a dataset; pass --resume to continue it or choose another --out")
@@ -228,7 +232,7 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
     manifest = read_manifest(out_dir) if resume and (out_dir / "manifest.json").exists() else {
         "skill": skill, "arms": list(reg.get("skill", skill).arms), "format_version": 1, "seed": seed,
         "shard_size": shard_size, "mask_threshold": MASK_THRESHOLD, "code_version": __version__,
-        "size_range": list(size_range), "shards": []}
+        "size_range": list(size_range), "oracle_settings": oracle_settings, "shards": []}
     # datasets from before the size range was an option used the default
     made_with = check_size_range(manifest.get("size_range", SIZE_RANGE))
     if resume and (manifest["skill"] != skill or manifest["seed"] != seed or manifest["shard_size"] != shard_size):
@@ -238,6 +242,10 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
         raise RpoError(f"{out_dir}: --resume needs the same --size-range as the run that made it "
                        f"({made_with[0]} {made_with[1]} m; this run asks for {size_range[0]} {size_range[1]} m)")
     manifest["size_range"] = list(made_with)
+    if dict(manifest.get("oracle_settings") or {}) != oracle_settings:
+        raise RpoError(f"{out_dir}: --resume needs the same --oracle-set values as the run that made it "
+                       f"({manifest.get('oracle_settings') or 'none'}; this run asks for {oracle_settings or 'none'})")
+    manifest["oracle_settings"] = oracle_settings
     done = {s["shard"] for s in manifest["shards"]}
     # a shard written whole but not yet in the manifest (killed between the two) is adopted
     for i in range(n_shards):
@@ -273,7 +281,7 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
             on_progress({**counters, "elapsed_s": el, "per_min": rate,
                          "eta_s": (samples - counters["kept"]) / (rate / 60) if rate > 0 else None})
 
-    args = [(skill, seed, i, shard_size, str(out_dir), backend, tuple(size_range)) for i in todo]
+    args = [(skill, seed, i, shard_size, str(out_dir), backend, tuple(size_range), oracle_settings) for i in todo]
     if executor == "ray":
         _run_ray(args, address, record, tick)
     elif workers <= 1:

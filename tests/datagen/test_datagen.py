@@ -65,6 +65,20 @@ def test_size_range_is_recorded_and_kept_on_resume(dataset, tmp_path):
         generate("pull_right", 1, tmp_path / "bad", workers=1, size_range=(0.2, 0.1))
 
 
+def test_oracle_settings_are_recorded_and_kept_on_resume(tmp_path):
+    settings = {"max_translation": 0.05}
+    generate("pull_right", 1, tmp_path, workers=1, seed=6, shard_size=1, oracle_settings=settings)
+    assert read_manifest(tmp_path)["oracle_settings"] == settings
+    for p in shard_paths(tmp_path):
+        for s in iter_samples(p):  # moves of the box centre within 5 cm (the centroid: a little more)
+            c = s.points_ds.mean(axis=0)
+            assert np.linalg.norm((s.T_o_requested[:3, :3] @ c + s.T_o_requested[:3, 3] - c)[:2]) <= 0.07
+    with pytest.raises(RpoError, match="same --oracle-set"):
+        generate("pull_right", 2, tmp_path, workers=1, seed=6, shard_size=1, resume=True)
+    with pytest.raises(RpoError, match="unknown settings"):
+        generate("pull_right", 1, tmp_path / "bad", workers=1, oracle_settings={"nope": 1})
+
+
 def test_ray_executor_writes_the_same_kind_of_output(tmp_path):
     pytest.importorskip("ray")
     generate("pull_right", 1, tmp_path, executor="ray", seed=5, shard_size=1)
