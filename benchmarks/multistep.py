@@ -8,6 +8,7 @@ rate with a 95% (Wilson) interval, mean final pose error (cm / deg) over success
 planning time over found plans and mean samples. Prints a table and writes a CSV.
 
     python benchmarks/multistep.py --sampler heuristic --trials 30 --budget-s 60 --workers 2
+    python benchmarks/multistep.py --sampler gat_cvae --set latent_scale=3 --trials 30 --csv out.csv
 """
 
 from __future__ import annotations
@@ -30,12 +31,12 @@ from rpo_framework.evaluation.stats import mean_ci, wilson_interval
 
 
 def run_trial(args: tuple) -> dict:
-    skeleton, seed, sampler, budget_s, backend = args
+    skeleton, seed, sampler, budget_s, backend, settings = args
     from rpo_framework.session import run_task
     from rpo_framework.task import parse_task
 
     problem = random_problem(skeleton, seed)
-    task = parse_task(problem.task_dict(sampler, budget_s, backend))
+    task = parse_task(problem.task_dict(sampler, budget_s, backend, settings))
     t0 = time.perf_counter()
     try:
         report = run_task(task, seed=seed)
@@ -59,14 +60,24 @@ def main(argv=None) -> int:
     ap.add_argument("--backend", default="pybullet")
     ap.add_argument("--seed", type=int, default=1000, help="first problem seed")
     ap.add_argument("--csv", type=Path, default=None, help="CSV of per-trial results (default benchmarks/results/...)")
+    ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting of the sampler (YAML value), e.g. --set latent_scale=3; repeatable")
     a = ap.parse_args(argv)
+    import yaml
+
+    settings = {}
+    for item in a.settings:
+        key, sep, val = item.partition("=")
+        if not sep:
+            ap.error(f"--set takes KEY=VALUE, got {item!r}")
+        settings[key.strip()] = yaml.safe_load(val)
     skeletons = [s.strip().upper() for s in a.skeletons.split(",")]
     for s in skeletons:
         if s not in SKELETONS:
             ap.error(f"unknown skeleton {s}; choose from {', '.join(SKELETONS)}")
-    jobs = [(s, a.seed + i, a.sampler, a.budget_s, a.backend) for s in skeletons for i in range(a.trials)]
+    jobs = [(s, a.seed + i, a.sampler, a.budget_s, a.backend, settings) for s in skeletons for i in range(a.trials)]
     console = Console()
-    console.print(f"{len(jobs)} problems, cuboid sides {SIZE_RANGE[0]}-{SIZE_RANGE[1]} m, sampler {a.sampler}, "
+    console.print(f"{len(jobs)} problems, cuboid sides {SIZE_RANGE[0]}-{SIZE_RANGE[1]} m, sampler {a.sampler} {settings or ''}, "
                   f"budget {a.budget_s} s, {a.workers} workers")
     results = []
     t0 = time.perf_counter()

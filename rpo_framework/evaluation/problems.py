@@ -38,7 +38,12 @@ class Problem:
     goal: dict[str, Any]
     seed: int
 
-    def task_dict(self, sampler: str, budget_s: float, backend: str = "pybullet") -> dict[str, Any]:
+    def task_dict(self, sampler: str, budget_s: float, backend: str = "pybullet",
+                  sampler_settings: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The task of this problem, planned with ``sampler`` (and its ``sampler_settings``)."""
+        samplers: dict[str, Any] = {"default": sampler}
+        if sampler_settings:
+            samplers["settings"] = {sampler: dict(sampler_settings)}
         return {
             "name": f"{self.skeleton}-{self.seed}",
             "backend": backend,
@@ -46,7 +51,7 @@ class Problem:
             "object": {"shape": {"type": "cuboid", "size": self.size}, "start": self.start},
             "goal": {"stable": self.goal},
             "skeleton": SKELETONS[self.skeleton],
-            "samplers": {"default": sampler},
+            "samplers": samplers,
             "planner": {"timeout_s": budget_s, "seed": self.seed},
             "perception": {"width": 320, "height": 240},
         }
