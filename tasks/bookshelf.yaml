@@ -28,5 +28,11 @@ skeleton:
   - pull_right
   - grasp_reorient
   - {skill: pick_place, target: shelf}
+# The book is stood up in a narrower region than the default (x from 0.34 m instead of
+# 0.28 m): the planner then finds a plan in about 13 s (1,410 samples) that executes. Not
+# every plan does: squeezing the 16 cm book across its length, grasp-reorient loses
+# contact on some (planner seed 1 here; seed 2 finds no plan in 300 s).
+preconditions:
+  grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
 samplers: {default: heuristic}
 planner: {k_max: 10, timeout_s: 300, seed: 0}
