@@ -32,14 +32,14 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
 (`rpo train --skill pull_left --data data/pull_right` does it; `docs/learning.md`,
 "Mirror-symmetric skills").
 
-**Status (first training round).** These models were trained on 2 CPU cores for 5–14
-epochs (`--patience 3`) while the validation losses were still falling, and the
-grasp-reorient and pick-place ones on the first 1,000 samples of their datasets (the data
-issue's 3,000 are not generated yet). The shipped tasks therefore still default to the
-`heuristic` sampler: with these models `rpo run tasks/bookshelf.yaml --set
-samplers.default=gat_cvae` finds no plan in 300 s (its 16 cm book is also outside the
-5–10 cm training cuboids). Measured single-step and multi-step figures are in the
-learned-samplers issue's notes.
+**Status.** `joint_mask` for grasp-reorient and pick-place is trained on the full 3,000
+samples of their datasets (36 and 25 epochs, early stopping with `--patience 5`), and
+`push_left` to early stopping; the other files are from the first training round (5–14
+epochs while their validation losses were still falling; grasp-reorient ablations on the
+first 1,000 samples). The shipped tasks default to the `heuristic` sampler: with the
+learned ones, planning still fails on the shipped tasks (see the learned-samplers issue's
+notes: the grasp-reorient data cover pitch-like turns, the tasks' goals need others, and
+the bookshelf's 16 cm book is outside the 5–10 cm training cuboids).
 
 Validation losses are on objects held out of training (split by object, 10%); they are
 the loss terms of `rpo_framework.learning.losses` (positions: MSE in m^2, orientations:
@@ -60,7 +60,7 @@ def rows(root: Path) -> list[dict]:
             "variant": c["model"]["variant"], "skill": c["skill"], "cls": c["model"]["class"],
             "params": c.get("parameters"), "size_mb": size / 1e6, "epochs": len(hist), "best": c.get("epoch"),
             "data": c["dataset"], "m": m, "seconds": sum(float(h.get("seconds", 0) or 0) for h in hist),
-            "folder": run.relative_to(root).as_posix(),
+            "folder": run.relative_to(root).as_posix(), "patience": c.get("training", {}).get("patience"),
         })
     return out
 
@@ -98,7 +98,9 @@ def main() -> None:
     for r in rs:
         d = r["data"]
         for part in d.get("datasets") or [{**d, "path": f"data/{d['source_skill']}"}]:
-            seen[Path(part["path"]).name] = part
+            name = Path(part["path"]).name  # the largest version of a dataset that grew
+            if name not in seen or part["samples"] > seen[name]["samples"]:
+                seen[name] = part
     for name, d in sorted(seen.items()):
         lines.append(f"| `data/{name}` | {d['samples']} | {d['objects']} | `{d['manifest_sha256']}` |")
     lines += ["", "## Reproducing\n", "Data (per skill; `datasets/<skill>.manifest.json` are their manifests):", "",
@@ -109,8 +111,11 @@ def main() -> None:
               "```"]
     for r in rs:
         model = "pointnet" if r["cls"].startswith("PointNet") else r["variant"]
+        note = "" if r["data"]["samples"] >= seen.get(data_name(r["data"]), r["data"])["samples"] else \
+            f"   # trained on the first {r['data']['samples']} samples"
         lines.append(f"OMP_NUM_THREADS=1 rpo train --skill {r['skill']} --model {model} "
-                     f"--data data/{data_name(r['data'])} --epochs {args.epochs} --patience {args.patience}")
+                     f"--data data/{data_name(r['data'])} --epochs {max(args.epochs, r['epochs'])} "
+                     f"--patience {r['patience'] or args.patience}{note}")
     lines += ["```", "", "Then `python models/make_card.py` rewrites this file.", ""]
     (HERE / "README.md").write_text("\n".join(lines))
     print(f"wrote {HERE / 'README.md'} ({len(rs)} models, {total:.1f} MB)")
