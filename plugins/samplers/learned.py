@@ -243,7 +243,7 @@ class _CVAESampler(Sampler):
 
         surface = context.target_surface or cloud.surface or "table"
         mask_prob = out.get("mask")
-        crop = None  # the surface cloud around a point, built on first use (one KD-tree per batch)
+        crop = None  # the surface cloud around a point: built on first use, once per batch
         results: list[SkillParams] = []
         for i in range(n):
             info: dict[str, Any] = {"sampler": self.name, "variant": self.settings["variant"],
