@@ -32,11 +32,12 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
 (`rpo train --skill pull_left --data data/pull_right` does it; `docs/learning.md`,
 "Mirror-symmetric skills").
 
-**Status.** `joint_mask` for grasp-reorient and pick-place and the grasp-reorient
-`indep_mask` ablation are trained on the full 3,000 samples of their datasets (early
-stopping with `--patience 5`), and `push_left` likewise; the other files are from the first
+**Status.** Every grasp-reorient model and pick-place `joint_mask` are trained on the full
+3,000 samples of their datasets (early stopping with `--patience 5`), and `push_left`
+likewise, except grasp-reorient `pointnet`, stopped for time after 36 epochs while its
+validation loss was still falling; the pull and push_right files are from the first
 training round (5–14 epochs with `--patience 3` while their validation losses were still
-falling; the other grasp-reorient ablations on the first 1,000 samples). The shipped tasks default to the `heuristic` sampler: with the
+falling). The shipped tasks default to the `heuristic` sampler: with the
 learned ones, planning still fails on the shipped tasks (see the learned-samplers issue's
 notes: the grasp-reorient data cover pitch-like turns, the tasks' goals need others, and
 the bookshelf's 16 cm book is outside the 5–10 cm training cuboids).
