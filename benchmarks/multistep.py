@@ -63,14 +63,13 @@ def main(argv=None) -> int:
     ap.add_argument("--set", dest="settings", action="append", default=[], metavar="KEY=VALUE",
                     help="a setting of the sampler (YAML value), e.g. --set latent_scale=3; repeatable")
     a = ap.parse_args(argv)
-    import yaml
+    from rpo_framework.errors import RpoError
+    from rpo_framework.task import apply_overrides
 
-    settings = {}
-    for item in a.settings:
-        key, sep, val = item.partition("=")
-        if not sep:
-            ap.error(f"--set takes KEY=VALUE, got {item!r}")
-        settings[key.strip()] = yaml.safe_load(val)
+    try:
+        settings = apply_overrides({}, a.settings)  # KEY=VALUE, YAML values
+    except RpoError as exc:
+        ap.error(str(exc))
     skeletons = [s.strip().upper() for s in a.skeletons.split(",")]
     for s in skeletons:
         if s not in SKELETONS:

@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import List, Optional, Tuple
 
 import typer
-import yaml
 from rich.console import Console
 from rich.table import Table
 
@@ -195,12 +194,9 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
     from .datagen.generate import check_size_range, generate
 
     size_range = check_size_range(size_range)
-    oracle_settings = {}
-    for item in oracle_set or []:
-        key, sep, val = item.partition("=")
-        if not sep or not key.strip():
-            raise RpoError(f"--oracle-set takes KEY=VALUE, got {item!r}")
-        oracle_settings[key.strip()] = yaml.safe_load(val)
+    from .task import apply_overrides
+
+    oracle_settings = apply_overrides({}, oracle_set or [])  # KEY=VALUE, YAML values
     workers = workers or os.cpu_count() or 1
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                   TimeElapsedColumn(), console=out) as prog:

@@ -258,12 +258,11 @@ class _CVAESampler(Sampler):
                 if mask_prob is not None:
                     mask = mask_prob[i] > self.settings["mask_threshold"]
             elif mask_prob is not None:
-                pred = subgoal_from_centred(out["T_o"][i], c)
-                if crop is None:  # the predicted planar positions of the centroid, all proposals
+                if crop is None:  # every proposal's subgoal, and the planar positions of the centroid
                     preds = subgoal_from_centred(out["T_o"], c)
                     xys = (np.einsum("nij,j->ni", preds[:, :3, :3], c) + preds[:, :3, 3])[:, :2]
                     crop = self._cropper(context.surface_points.get(surface) if surface is not None else None, xys)
-                T_o, mask, reg = self._register_mask(points, c, pred, mask_prob[i], context, surface, crop)
+                T_o, mask, reg = self._register_mask(points, c, preds[i], mask_prob[i], context, surface, crop)
                 info.update(reg)
             else:
                 T_o = subgoal_from_centred(out["T_o"][i], c)
