@@ -286,7 +286,8 @@ class ArmModel:
         """The ``k`` library configurations whose tip poses are nearest to ``T`` (position
         in metres plus 0.1 times the Frobenius distance of the rotations)."""
         T = np.asarray(T, float)
-        d = np.linalg.norm(self.lib_p - T[:3, 3], axis=1) + 0.1 * np.linalg.norm(self.lib_R - T[:3, :3].ravel(), axis=1)
+        dp, dR = self.lib_p - T[:3, 3], self.lib_R - T[:3, :3].ravel()
+        d = np.sqrt(np.einsum("ij,ij->i", dp, dp)) + 0.1 * np.sqrt(np.einsum("ij,ij->i", dR, dR))
         k = min(k, len(d))
         idx = np.argpartition(d, k - 1)[:k]
         return self.lib_q[idx[np.argsort(d[idx], kind="stable")]]
@@ -469,12 +470,14 @@ def ik_candidates(robot: Robot, arm: str, T: np.ndarray, seed: np.ndarray,
     if model is not None:
         batch = getattr(robot, "ik_batch", None)
         solver = (lambda T_, Q_, it, pat: batch(arm, T_, Q_, it, pat)) if callable(batch) else None
+        # a robot whose batched solutions already satisfy its IK contract needs no polish
+        exact = solver is not None and bool(getattr(robot, "ik_batch_exact", lambda a: False)(arm))
         for guess in model.ik(T, np.vstack([seed, model.nearest_seeds(T, N_LIBRARY_SEEDS)]), solver=solver):
             if len(found) >= max_candidates:
                 return
             if not new(guess):
                 continue
-            q = _local_ik(robot, arm, T, guess)
+            q = guess if exact else _local_ik(robot, arm, T, guess)
             if q is not None:
                 q = model.centered(q)
             if q is not None and new(q):

@@ -175,7 +175,7 @@ def _chain_fk(O: np.ndarray, base: np.ndarray, tip: np.ndarray, q: np.ndarray) -
     F = np.empty((len(q), 7, 4, 4))  # joint frames in the world
     T = base
     for i in range(7):
-        T = F[:, i] = T @ M[:, i]
+        T = np.matmul(T, M[:, i], out=F[:, i])
     return T @ tip, F[:, :, :3, 3], F[:, :, :3, 2]
 
 
@@ -208,48 +208,62 @@ def _dls(fk, lower, upper, T: np.ndarray, seeds: np.ndarray, iters: int, patienc
     done = np.zeros(B, bool)
     best = np.full(B, np.inf)
     since = np.zeros(B, int)  # iterations since a row last improved enough
-    damp = np.eye(6) * lam ** 2
+    damp = _damping(lam)
     pt, RtT = T[..., :3, 3], T[..., :3, :3]
-    cos_tol, tol_p2 = np.cos(tol_r), tol_p ** 2
+    cos_tol, tol_p2 = math.cos(tol_r), tol_p ** 2
     e = np.empty((B, 6))
+    ep, er = e[:, :3], e[:, 3:]
     J = np.empty((B, 6, 7))
     left = iters
     for _ in range(iters + 1):
         Tq, P, Z = fk(q)
         p = Tq[:, :3, 3]
-        e[:, :3] = pt - p
+        np.subtract(pt, p, out=ep)
         Re = RtT @ Tq[:, :3, :3].transpose(0, 2, 1)
-        cos = np.clip((Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) / 2, -1.0, 1.0)
-        d2 = np.einsum("ij,ij->i", e[:, :3], e[:, :3])
+        cos = (Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) * 0.5
+        np.clip(cos, -1.0, 1.0, out=cos)
+        d2 = (ep * ep).sum(axis=1)
         done |= (d2 < tol_p2) & (cos > cos_tol)
-        if done.any():
-            left = min(left, patience)
+        if left > patience and done.any():
+            left = patience
         ang = np.arccos(cos)
         err = np.sqrt(d2) + 0.1 * ang
         better = err < STALL_RATIO * best
-        best = np.where(better, err, best)
-        since = np.where(better, 0, since + 1)
-        stalled = since >= STALL_ITERS
-        if left <= 0 or np.all(done | stalled):
+        best[better] = err[better]
+        since += 1
+        since[better] = 0
+        halt = done | (since >= STALL_ITERS)
+        if left <= 0 or halt.all():
             break
         left -= 1
         sn = np.sqrt(1.0 - cos * cos)
         e[:, 3] = Re[:, 2, 1] - Re[:, 1, 2]
         e[:, 4] = Re[:, 0, 2] - Re[:, 2, 0]
         e[:, 5] = Re[:, 1, 0] - Re[:, 0, 1]
-        e[:, 3:] *= np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
-        for b in np.nonzero(ang > np.pi - 1e-3)[0]:  # axis of a half-turn from the symmetric part
-            e[b, 3:] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
+        er *= np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
+        flip = ang > np.pi - 1e-3
+        if flip.any():
+            for b in np.flatnonzero(flip):  # axis of a half-turn from the symmetric part
+                e[b, 3:] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
         J[:, :3] = _z_cross(Z, p[:, None, :] - P)  # z_i x (p - p_i)
         J[:, 3:] = Z.transpose(0, 2, 1)
         Jt = J.transpose(0, 2, 1)
         dq = (Jt @ np.linalg.solve(J @ Jt + damp, e[..., None]))[..., 0]
         m = np.abs(dq).max(axis=1)
         dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))[:, None]
-        dq[done | stalled] = 0.0
+        dq[halt] = 0.0
         q += dq
-        np.clip(q, lower, upper, out=q)
+        np.minimum(q, upper, out=q)
+        np.maximum(q, lower, out=q)
     return q, done
+
+
+@functools.lru_cache(maxsize=8)
+def _damping(lam: float) -> np.ndarray:
+    """``lam^2 I`` (6, 6) of the damped least squares (read only)."""
+    d = np.eye(6) * lam ** 2
+    d.flags.writeable = False
+    return d
 
 
 @functools.lru_cache(maxsize=None)
@@ -389,7 +403,7 @@ class ChainRobot(Robot):
         for seeds, iters in stages:
             sols = chain.solve(T_tip, seeds, iters)
             for q in sols[np.argsort(np.abs(sols - ref).sum(axis=1), kind="stable")]:
-                if not self._verify(arm, q, T_tip):
+                if not self._verified(arm, q, T_tip):
                     continue
                 if avoid_collisions:
                     full[sl] = q
@@ -406,6 +420,13 @@ class ChainRobot(Robot):
         self._check_arm(arm)
         return self._chains[arm].solve(np.asarray(T_tip, float), seeds, iters, patience=patience)
 
+    def ik_batch_exact(self, arm: str) -> bool:
+        """Whether every configuration :meth:`ik_batch` returns is one :meth:`ik` would
+        return unchanged from it as a seed (converged rows of the arm's chain, when the
+        chain's FK agrees with the simulator's): FeasibleMotion's global IK then skips
+        polishing them."""
+        return self._chain_agrees(arm)
+
     def ik_local(self, poses: dict[str, np.ndarray], seeds: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
         """``ik(arm, poses[arm], seeds[arm], restarts=0)`` for several arms in one batched
         solve (the same answers; FeasibleMotion tracks both palms of a bimanual skill with
@@ -413,15 +434,29 @@ class ChainRobot(Robot):
         arms = list(poses)
         for arm in arms:
             self._check_arm(arm)
-        chains = [self._chains[a] for a in arms]
-        lo = np.stack([self._lower[self.arm_slice(a)] for a in arms])
-        hi = np.stack([self._upper[self.arm_slice(a)] for a in arms])
+        lo, hi, fk = self._stacked_chains(tuple(arms))
         ref = np.clip(np.stack([np.asarray(seeds[a], float).reshape(7) for a in arms]), lo, hi)
         T = np.stack([np.asarray(poses[a], float) for a in arms])
-        O = np.stack([c.O for c in chains])
-        base, tip = np.stack([c.base for c in chains]), np.stack([c.tip for c in chains])
-        q, done = _dls(lambda x: _chain_fk(O, base, tip, x), lo, hi, T, ref, 25, 25, 0.005, 1e-4, 1e-3, 0.8)
-        return {a: (q[i] if done[i] and self._verify(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
+        q, done = _dls(fk, lo, hi, T, ref, 25, 25, 0.005, 1e-4, 1e-3, 0.8)
+        return {a: (q[i] if done[i] and self._verified(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
+
+    def _stacked_chains(self, arms: tuple[str, ...]):
+        """Joint limits (A, 7) and the batched FK (one row per arm) of ``arms``, built once."""
+        cache = self.__dict__.setdefault("_stacked", {})
+        if arms not in cache:
+            chains = [self._chains[a] for a in arms]
+            O = np.stack([c.O for c in chains])
+            base, tip = np.stack([c.base for c in chains]), np.stack([c.tip for c in chains])
+            cache[arms] = (np.stack([self._lower[self.arm_slice(a)] for a in arms]),
+                           np.stack([self._upper[self.arm_slice(a)] for a in arms]),
+                           lambda x: _chain_fk(O, base, tip, x))
+        return cache[arms]
+
+    def _verified(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
+        """:meth:`_verify` for a row the :class:`ArmChain` reported converged: when the
+        chain agrees with the simulator, convergence (0.1 mm, 0.06 deg by the chain's FK)
+        already implies the 2 mm / 2 deg contract, so nothing is recomputed."""
+        return self._chain_agrees(arm) or self._verify(arm, q7, T_tip)
 
     def _verify(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
         """Whether ``q7`` puts the tip at ``T_tip`` (2 mm / 2 deg) by the simulator's FK. When

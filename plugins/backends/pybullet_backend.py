@@ -364,9 +364,9 @@ class _World:
         pb.resetBaseVelocity(self.object, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
 
     def set_joints(self, joints: Sequence[int], values: Sequence[float]) -> None:
-        c, r = self.cid, self.robot
-        for j, v in zip(joints, values):
-            pb.resetJointState(r, j, v, 0.0, physicsClientId=c)
+        values = [[float(v)] for v in values]
+        pb.resetJointStatesMultiDof(self.robot, list(joints), values, [[0.0]] * len(values),
+                                    physicsClientId=self.cid)
 
     def get_joints(self, joints: Sequence[int]) -> np.ndarray:
         states = pb.getJointStates(self.robot, joints, physicsClientId=self.cid)
