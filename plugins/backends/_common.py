@@ -1,10 +1,11 @@
-"""Simulator-independent parts of the backends (numpy only; no simulator is imported).
+"""Simulator-independent parts of the backends (numpy and numba; no simulator is imported).
 
 Both simulator backends (:mod:`~rpo_plugins.backends.pybullet_backend`,
 :mod:`~rpo_plugins.backends.sapien_backend`) build on this module:
 
 * the robot description as text (:func:`urdf_text`, :func:`kinematic_urdf`);
-* :class:`ArmChain`, the batched damped-least-squares IK of one arm (:func:`arm_chain`);
+* :class:`ArmChain`, the batched damped-least-squares IK of one arm (:func:`arm_chain`; its loop is
+  compiled with numba in :mod:`~rpo_plugins.backends._ik_kernel`);
 * :class:`ChainRobot`, the part of a :class:`~rpo_framework.interfaces.Robot` that needs no
   simulator: IK with restarts and collision avoidance, Jacobians, the ``object_at``
   override, collision reports over a joint path and OMPL transit planning. A backend
@@ -85,7 +86,8 @@ def kinematic_urdf(text: str) -> str:
 
 
 class ArmChain:
-    """Numerical IK of one 7-DOF arm, in numpy, from the robot description's joint origins.
+    """Numerical IK of one 7-DOF arm from the robot description's joint origins (FK and
+    Jacobians in numpy, the solver's loop compiled: :mod:`~rpo_plugins.backends._ik_kernel`).
 
     pybullet's own ``calculateInverseKinematics`` was measured unfit here: with null-space
     limits it reached 0 of 30 known-reachable palm-down poses, without them it needs ~20
@@ -159,7 +161,8 @@ class ArmChain:
         ``patience`` iterations after the first convergence (or ``iters`` in all).
         Returns the converged configurations (K, 7) in seed order, K >= 0.
         """
-        q, done = _dls(self.fk, self.lower, self.upper, T, seeds, iters, patience, lam, tol_p, tol_r, max_step)
+        q, done = _dls(self.O, self.base, self.tip, self.lower, self.upper, np.asarray(T, float), seeds, iters,
+                       patience, lam, tol_p, tol_r, max_step)
         return q[done]
 
 
@@ -195,75 +198,29 @@ def _z_cross(Z: np.ndarray, D: np.ndarray) -> np.ndarray:
 STALL_RATIO, STALL_ITERS = 0.9, 4
 
 
-def _dls(fk, lower, upper, T: np.ndarray, seeds: np.ndarray, iters: int, patience: int, lam: float,
-         tol_p: float, tol_r: float, max_step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Batched damped least squares (see :meth:`ArmChain.solve`); ``T`` is one target
-    (4, 4) or one per row (B, 4, 4), ``lower``/``upper`` (7,) or (B, 7). Returns ``q``
-    (B, 7) after the iterations and the mask of the rows that converged. Rows that stall
-    (:data:`STALL_RATIO`) stop early.
+def _dls(O: np.ndarray, base: np.ndarray, tip: np.ndarray, lower: np.ndarray, upper: np.ndarray, T: np.ndarray,
+         seeds: np.ndarray, iters: int, patience: int, lam: float, tol_p: float, tol_r: float,
+         max_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Batched damped least squares (see :meth:`ArmChain.solve`) of one chain (``O``
+    (7, 4, 4), ``base``/``tip`` (4, 4), limits (7,)) towards one target ``T`` (4, 4), or
+    of one chain and target per row (the same with a leading axis of ``len(seeds)``).
+    Returns ``q`` (B, 7) after the iterations and the mask of the rows that converged.
+    Rows that stall (:data:`STALL_RATIO`) stop early. The loop is compiled
+    (:mod:`~rpo_plugins.backends._ik_kernel`)."""
+    from ._ik_kernel import dls
 
-    Written for few rows (a path's waypoints, some seeds): every numpy call counts."""
-    q = np.array(seeds, float)
-    B = len(q)
-    done = np.zeros(B, bool)
-    best = np.full(B, np.inf)
-    since = np.zeros(B, int)  # iterations since a row last improved enough
-    damp = _damping(lam)
-    pt, RtT = T[..., :3, 3], T[..., :3, :3]
-    cos_tol, tol_p2 = math.cos(tol_r), tol_p ** 2
-    e = np.empty((B, 6))
-    ep, er = e[:, :3], e[:, 3:]
-    J = np.empty((B, 6, 7))
-    left = iters
-    for _ in range(iters + 1):
-        Tq, P, Z = fk(q)
-        p = Tq[:, :3, 3]
-        np.subtract(pt, p, out=ep)
-        Re = RtT @ Tq[:, :3, :3].transpose(0, 2, 1)
-        cos = (Re[:, 0, 0] + Re[:, 1, 1] + Re[:, 2, 2] - 1) * 0.5
-        np.clip(cos, -1.0, 1.0, out=cos)
-        d2 = (ep * ep).sum(axis=1)
-        done |= (d2 < tol_p2) & (cos > cos_tol)
-        if left > patience and done.any():
-            left = patience
-        ang = np.arccos(cos)
-        err = np.sqrt(d2) + 0.1 * ang
-        better = err < STALL_RATIO * best
-        best[better] = err[better]
-        since += 1
-        since[better] = 0
-        halt = done | (since >= STALL_ITERS)
-        if left <= 0 or halt.all():
-            break
-        left -= 1
-        sn = np.sqrt(1.0 - cos * cos)
-        e[:, 3] = Re[:, 2, 1] - Re[:, 1, 2]
-        e[:, 4] = Re[:, 0, 2] - Re[:, 2, 0]
-        e[:, 5] = Re[:, 1, 0] - Re[:, 0, 1]
-        er *= np.where(sn > 1e-6, ang / (2 * np.maximum(sn, 1e-12)), 0.5)[:, None]
-        flip = ang > np.pi - 1e-3
-        if flip.any():
-            for b in np.flatnonzero(flip):  # axis of a half-turn from the symmetric part
-                e[b, 3:] = np.linalg.eigh((Re[b] + Re[b].T) / 2)[1][:, -1] * ang[b]
-        J[:, :3] = _z_cross(Z, p[:, None, :] - P)  # z_i x (p - p_i)
-        J[:, 3:] = Z.transpose(0, 2, 1)
-        Jt = J.transpose(0, 2, 1)
-        dq = (Jt @ np.linalg.solve(J @ Jt + damp, e[..., None]))[..., 0]
-        m = np.abs(dq).max(axis=1)
-        dq *= np.minimum(1.0, max_step / np.maximum(m, 1e-12))[:, None]
-        dq[halt] = 0.0
-        q += dq
-        np.minimum(q, upper, out=q)
-        np.maximum(q, lower, out=q)
-    return q, done
+    seeds = np.ascontiguousarray(seeds, dtype=float)
+    B = len(seeds)
+    per_row = np.ndim(O) == 4
 
+    def rows(a: np.ndarray) -> np.ndarray:  # one entry per chain
+        return np.ascontiguousarray(a if per_row else np.asarray(a)[None], dtype=float)
 
-@functools.lru_cache(maxsize=8)
-def _damping(lam: float) -> np.ndarray:
-    """``lam^2 I`` (6, 6) of the damped least squares (read only)."""
-    d = np.eye(6) * lam ** 2
-    d.flags.writeable = False
-    return d
+    chains = np.arange(B) if per_row else np.zeros(B, np.int64)
+    targets = np.arange(B) if np.ndim(T) == 3 else np.zeros(B, np.int64)
+    T = np.ascontiguousarray(T if np.ndim(T) == 3 else np.asarray(T)[None], dtype=float)
+    return dls(rows(O), rows(base), rows(tip), rows(lower), rows(upper), chains, T, targets, seeds, int(iters),
+               int(patience), float(lam), float(tol_p), float(tol_r), float(max_step), STALL_RATIO, STALL_ITERS)
 
 
 @functools.lru_cache(maxsize=None)
@@ -434,22 +391,22 @@ class ChainRobot(Robot):
         arms = list(poses)
         for arm in arms:
             self._check_arm(arm)
-        lo, hi, fk = self._stacked_chains(tuple(arms))
+        O, base, tip, lo, hi = self._stacked_chains(tuple(arms))
         ref = np.clip(np.stack([np.asarray(seeds[a], float).reshape(7) for a in arms]), lo, hi)
         T = np.stack([np.asarray(poses[a], float) for a in arms])
-        q, done = _dls(fk, lo, hi, T, ref, 25, 25, 0.005, 1e-4, 1e-3, 0.8)
+        q, done = _dls(O, base, tip, lo, hi, T, ref, 25, 25, 0.005, 1e-4, 1e-3, 0.8)
         return {a: (q[i] if done[i] and self._verified(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
 
-    def _stacked_chains(self, arms: tuple[str, ...]):
-        """Joint limits (A, 7) and the batched FK (one row per arm) of ``arms``, built once."""
+    def _stacked_chains(self, arms: tuple[str, ...]) -> tuple[np.ndarray, ...]:
+        """The chains of ``arms`` stacked one per row: joint origins (A, 7, 4, 4), base and
+        tip (A, 4, 4), joint limits (A, 7); built once."""
         cache = self.__dict__.setdefault("_stacked", {})
         if arms not in cache:
             chains = [self._chains[a] for a in arms]
-            O = np.stack([c.O for c in chains])
-            base, tip = np.stack([c.base for c in chains]), np.stack([c.tip for c in chains])
-            cache[arms] = (np.stack([self._lower[self.arm_slice(a)] for a in arms]),
-                           np.stack([self._upper[self.arm_slice(a)] for a in arms]),
-                           lambda x: _chain_fk(O, base, tip, x))
+            cache[arms] = (np.stack([c.O for c in chains]), np.stack([c.base for c in chains]),
+                           np.stack([c.tip for c in chains]),
+                           np.stack([self._lower[self.arm_slice(a)] for a in arms]),
+                           np.stack([self._upper[self.arm_slice(a)] for a in arms]))
         return cache[arms]
 
     def _verified(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
