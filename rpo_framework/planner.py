@@ -4,7 +4,9 @@ One buffer of search nodes per skeleton step; the root node (the observed cloud,
 transform) starts in ``B_1``. Each pass over the skeleton draws at most ``K_max`` samples per
 step: a node is popped uniformly at random from ``B_t``, its cloud is checked against the
 step's preconditions, a sampler proposes ``(T_o, T_pc)`` conditioned on the cloud (on the
-last step ``T_o`` is replaced by the analytic ``T_des · (∏ T_o)^-1``), the skill checks
+last step ``T_o`` is replaced by the analytic ``T_des · (∏ T_o)^-1``; when the object is
+symmetric, ``T_des`` is whichever of the equivalent desired transforms asks the least
+rotation of that step), the skill checks
 FeasibleMotion in two stages, and a feasible child (the cloud moved by ``T_o``) joins
 ``B_{t+1}``. A feasible last step ends the search; the plan is read back along the parents.
 When a pass ends without a plan the search starts again at step 1, so new start clouds keep
@@ -123,6 +125,7 @@ def plan(
     surface_points: dict[str, np.ndarray] | None = None,
     progress: ProgressFn | None = None,
     clock: Callable[[], float] = time.perf_counter,
+    goal_alternatives: Sequence[np.ndarray] = (),
 ) -> Plan:
     """Search for feasible ``(T_o, T_pc)`` for every step of the skeleton (Algorithm 1).
 
@@ -135,6 +138,9 @@ def plan(
         timeout_s: wall-clock budget; the search returns a failure when it is spent.
         rng: the only source of randomness (buffer pops; handed to samplers).
         progress: called after every step of every pass with a dict of counters.
+        goal_alternatives: desired transforms equivalent to ``T_des`` (the object's
+            symmetries, :meth:`rpo_framework.task.Task.goal_poses`); the last step aims at
+            the one nearest in rotation to each node's cloud.
 
     Returns:
         A :class:`Plan`; ``found`` is False on timeout, with the statistics so far.
@@ -143,6 +149,7 @@ def plan(
         raise ValueError("the plan skeleton is empty")
     rng = rng if rng is not None else np.random.default_rng(0)
     T_des = np.asarray(T_des, float)
+    goals = np.stack([T_des, *[np.asarray(T, float) for T in goal_alternatives]])
     n_steps = len(steps)
     stats = PlanStats(samples_per_step=[0] * n_steps)
     buffers: list[list[PlanNode]] = [[] for _ in range(n_steps)]
@@ -177,7 +184,7 @@ def plan(
                 if ctx is None:
                     ctx = SampleContext(step=t, last=last, rng=rng, surfaces=surfaces or {},
                                         surface_points=surface_points or {}, target_surface=spec.target_surface,
-                                        fixed_subgoal=(T_des @ invert(node.cloud.T_from_root)) if last else None,
+                                        fixed_subgoal=_final_subgoal(goals, node.cloud.T_from_root) if last else None,
                                         backend=backend)
                     ctx_for[id(node)] = ctx
                 reason = _failed_precondition(spec.preconditions, node.cloud, ctx)
@@ -221,6 +228,14 @@ def plan(
                 progress({"pass": stats.passes, "step": t, "samples": stats.samples,
                           "buffers": [len(b) for b in buffers], "elapsed_s": clock() - t0,
                           "failures": {m.value: c for m, c in stats.failures.items()}})
+
+
+def _final_subgoal(goals: np.ndarray, T_from_root: np.ndarray) -> np.ndarray:
+    """The last step's subgoal ``T_des · T_from_root^-1`` for the desired transform of
+    ``goals`` (K, 4, 4) that needs the smallest rotation (the first on ties)."""
+    T = goals @ invert(T_from_root)
+    cos = (np.trace(T[:, :3, :3], axis1=1, axis2=2) - 1) / 2
+    return T[int(np.argmax(np.round(cos, 9)))]
 
 
 def _failed_precondition(preconditions: Sequence[Precondition], cloud: CloudState, ctx: SampleContext) -> str | None:

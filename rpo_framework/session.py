@@ -38,6 +38,7 @@ class RunReport:
     goal_pose: np.ndarray | None = None
     executed: list[StepOutcome] = field(default_factory=list)
     final_pose: np.ndarray | None = None
+    # to the nearest of the goal poses equivalent under the object's symmetries (Task.goal_poses)
     pose_error_cm: float | None = None
     pose_error_deg: float | None = None
     success: bool = False
@@ -94,12 +95,13 @@ class Session:
     def plan(self, progress: Callable[[dict], None] | None = None) -> tuple[Plan, Observation, np.ndarray]:
         obs, root = self.observe_root()
         start = self.backend.object_pose()
-        T_des = self.task.goal_pose(self.task.start_pose()) @ invert(start)
-        self.T_des = T_des
+        goals = [G @ invert(start) for G in self.task.goal_poses(self.task.start_pose())]
+        T_des = goals[0]
+        self.T_des, self.T_des_equivalent = T_des, goals[1:]
         p = self.task.planner
         result = run_planner(root, T_des, self.steps, self.backend, k_max=p.k_max, timeout_s=p.timeout_s,
                              rng=np.random.default_rng(self.seed), surfaces={s.name: s for s in self.task.surfaces},
-                             surface_points=obs.surface_points, progress=progress)
+                             surface_points=obs.surface_points, progress=progress, goal_alternatives=goals[1:])
         return result, obs, T_des
 
     def execute(self, plan: Plan, on_step: Callable[[StepOutcome], None] | None = None,
@@ -128,6 +130,7 @@ class Session:
                     p = self.task.planner
                     budget = min(ex.replan_timeout_s, p.timeout_s)
                     new = run_planner(now, self.T_des @ invert(T_now), self.steps[k:], self.backend, k_max=p.k_max,
+                                      goal_alternatives=[T @ invert(T_now) for T in self.T_des_equivalent],
                                       timeout_s=budget, rng=np.random.default_rng(self.seed + 1000 * replans),
                                       surfaces={s.name: s for s in self.task.surfaces},
                                       surface_points=obs.surface_points, progress=progress)
@@ -207,7 +210,9 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
             report.executed = session.execute(plan_result, on_step, progress)
             report.replans = session.replans
             report.final_pose = session.backend.object_pose()
-            cm, deg = pose_error(report.final_pose, report.goal_pose)
+            # the nearest of the goal poses the object's symmetries make equivalent
+            cm, deg = min((pose_error(report.final_pose, G) for G in task.goal_poses(task.start_pose())),
+                          key=lambda e: (e[1], e[0]))
             report.pose_error_cm, report.pose_error_deg = cm, deg
             ex = task.execution
             report.success = (len(report.executed) == len(plan_result.steps) and all(o.result.ok for o in report.executed)

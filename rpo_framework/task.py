@@ -280,6 +280,28 @@ def object_mesh(shape: Any):
     raise TypeError(f"unknown shape {shape!r}")
 
 
+def shape_symmetries(shape: Any) -> list[np.ndarray]:
+    """Rotations ``S`` (4x4, in the object's frame, identity first) that map the shape onto
+    itself, so that the poses ``G`` and ``G @ S`` look the same to the cameras and rest the
+    same on a surface: a point-cloud planner cannot tell them apart, and a goal is reached
+    at any of them.
+
+    A cuboid and a cylinder (both centred on their frame's origin) have the half-turns
+    about their three axes; a bottle (axis z) has the half-turn about its axis; a mesh has
+    none. (Quarter-turns of cubes and the cylinder's turns about its axis by any angle are
+    symmetries too; they are not listed.)"""
+    turns = [np.eye(4)]
+    if isinstance(shape, (Cuboid, Cylinder)):
+        axes = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
+    elif isinstance(shape, Bottle):
+        axes = [(0, 0, 1)]
+    else:
+        axes = []
+    for a in axes:
+        turns.append(make_transform(np.diag([1.0 if k == 1 else -1.0 for k in a])))  # half-turn about a
+    return turns
+
+
 # -------------------------------------------------------------------------------- goals
 
 
@@ -454,6 +476,12 @@ class Task(_Model):
             rel = make_transform(rpy_to_matrix(np.radians(self.goal.relative.rpy_deg)), self.goal.relative.xyz)
             return rel @ start
         return self.resolve_pose(self.goal.pose or self.goal.stable)
+
+    def goal_poses(self, start: np.ndarray | None = None) -> list[np.ndarray]:
+        """The goal pose and the poses equivalent to it under the object's symmetries
+        (:func:`shape_symmetries`), the nominal one first."""
+        goal = self.goal_pose(start)
+        return [goal @ S for S in shape_symmetries(self.object.shape)]
 
     def desired_transform(self, start: np.ndarray | None = None) -> np.ndarray:
         """T_des: the world-frame transform that takes the start pose to the goal pose."""

@@ -42,7 +42,10 @@ Settings (all optional):
     ``<variant>/<skill>/`` (default :func:`rpo_framework.learning.default_models_dir`:
     ``$RPO_MODELS_DIR``, else ``models/`` at the root of the source checkout), or a
     mapping ``{skill: run folder or model card}`` (skills it does not name are looked up
-    in the default folder). Relative paths are resolved against the working directory.
+    in the default folder). Relative paths are resolved against the working directory, or,
+    where nothing is there, against the default models folder (``{grasp_reorient:
+    wide/joint_mask/grasp_reorient}`` names ``models/wide/joint_mask/grasp_reorient``
+    from anywhere).
     ``rpo train --skill S --model V`` writes to the default run folder of ``S``.
 ``mask_threshold`` (0.5), ``min_mask_points`` (6)
     Points with a predicted probability above the threshold form the mask; when fewer
@@ -164,7 +167,10 @@ class _CVAESampler(Sampler):
         variant = self.settings["variant"]
         if isinstance(ck, dict):
             if skill in ck:
-                return Path(ck[skill]).expanduser()
+                path = Path(ck[skill]).expanduser()
+                if not path.is_absolute() and not path.exists() and (default_models_dir() / path).exists():
+                    return default_models_dir() / path  # relative to the models folder
+                return path
             return default_run_dir(variant, skill, default_models_dir())
         return default_run_dir(variant, skill, Path(ck).expanduser() if ck is not None else None)
 

@@ -109,6 +109,21 @@ def test_final_step_uses_analytic_subgoal_and_restarts():
     np.testing.assert_allclose(T2 @ T1, T_des, atol=1e-9)
 
 
+def test_final_step_aims_at_the_equivalent_goal_nearest_in_rotation():
+    # a goal turned by 170 deg, and an equivalent one (the object's half-turn symmetry)
+    # that needs only 10 deg: the plan ends at the equivalent one
+    T_des = se2_transform(0.1, 0.0, np.radians(170))
+    T_alt = se2_transform(0.1, 0.0, np.radians(-10))
+    result = plan(cube_cloud(), T_des, specs(1), None, k_max=3, timeout_s=5, rng=np.random.default_rng(3),
+                  goal_alternatives=[T_alt])
+    assert result.found
+    cm, deg = pose_error(result.total_transform(), T_alt)
+    assert cm < 1e-6 and deg < 1e-6
+    # without the alternative the plan reaches the nominal goal
+    nominal = plan(cube_cloud(), T_des, specs(1), None, k_max=3, timeout_s=5, rng=np.random.default_rng(3))
+    assert pose_error(nominal.total_transform(), T_des)[1] < 1e-6
+
+
 def test_empty_skeleton_is_an_error():
     with pytest.raises(ValueError):
         plan(cube_cloud(), np.eye(4), [], None)

@@ -160,3 +160,26 @@ def test_validate_cli_subprocess_has_no_traceback(tmp_path):
     assert r.returncode == 2
     assert "object.shape.size: expected 3 positive numbers" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_goal_poses_include_the_shapes_symmetries():
+    from rpo_framework.task import shape_symmetries, parse_task
+
+    raw = {"name": "t", "surfaces": [{"name": "table", "kind": "table"}],
+           "object": {"shape": {"type": "cuboid", "size": [0.1, 0.08, 0.05]}, "start": {"surface": "table", "xy": [0.4, 0.0]}},
+           "goal": {"stable": {"surface": "table", "xy": [0.4, 0.1], "yaw_deg": 30}},
+           "skeleton": ["pull_right"]}
+    task = parse_task(raw)
+    poses = task.goal_poses()
+    assert len(poses) == 4
+    np.testing.assert_allclose(poses[0], task.goal_pose())
+    for G in poses[1:]:  # same centre, a half-turn away
+        np.testing.assert_allclose(G[:3, 3], poses[0][:3, 3])
+        R = poses[0][:3, :3].T @ G[:3, :3]
+        assert np.isclose(np.trace(R), -1.0)
+    # the cuboid's corners map onto themselves
+    half = np.array([0.05, 0.04, 0.025])
+    corners = np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T * half
+    for S in shape_symmetries(task.object.shape):
+        moved = corners @ S[:3, :3].T
+        assert {tuple(np.round(c, 9)) for c in moved} == {tuple(np.round(c, 9)) for c in corners}

@@ -1,6 +1,8 @@
 """The gat_cvae and pointnet_cvae samplers on tiny models trained on synthetic data."""
 
 import numpy as np
+from pathlib import Path
+
 import pytest
 
 from learning_synthetic import GRASP, PULL, FakeSkill, TABLE_Z, make_sample, table_cloud
@@ -141,6 +143,16 @@ def test_missing_checkpoint_names_the_path_and_the_train_command(tmp_path):
     assert "rpo train --skill pull_right --model indep_mask" in msg
     per_skill = GATCVAESampler(checkpoints={"pull_right": str(tmp_path / "mine")})
     assert per_skill.run_dir("pull_right") == tmp_path / "mine"
+
+
+def test_relative_checkpoints_fall_back_to_the_models_folder(tmp_path, monkeypatch):
+    models = tmp_path / "models"
+    (models / "extra" / "pull_right").mkdir(parents=True)
+    monkeypatch.setenv("RPO_MODELS_DIR", str(models))
+    monkeypatch.chdir(tmp_path)
+    sampler = GATCVAESampler(checkpoints={"pull_right": "extra/pull_right", "push_right": "nowhere/push_right"})
+    assert sampler.run_dir("pull_right") == models / "extra" / "pull_right"
+    assert sampler.run_dir("push_right") == Path("nowhere/push_right")  # missing anywhere: as given
 
 
 def test_wrong_model_for_the_skill_is_refused(trained_models):
