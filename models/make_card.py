@@ -1,7 +1,8 @@
 #!/usr/bin/env python
 """Write ``models/README.md`` (the model card) from the trained run folders.
 
-Every ``models/<variant>/<skill>/best.json`` (written by ``rpo train``) gives one row:
+Every ``models/<variant>/<skill>/best.json`` and ``models/wide/<variant>/<skill>/best.json``
+(written by ``rpo train``) gives one row:
 the data it was trained on (skill, samples, objects, manifest hash), the epochs, the
 validation losses of the kept weights and the commands that reproduce the file.
 
@@ -37,10 +38,15 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
 likewise, except grasp-reorient `pointnet`, stopped for time after 36 epochs while its
 validation loss was still falling; the pull and push_right files are from the first
 training round (5–14 epochs with `--patience 3` while their validation losses were still
-falling). The shipped tasks default to the `heuristic` sampler: with the
-learned ones, planning still fails on the shipped tasks (see the learned-samplers issue's
-notes: the grasp-reorient data cover pitch-like turns, the tasks' goals need others, and
-the bookshelf's 16 cm book is outside the 5–10 cm training cuboids).
+falling). These are the models of the single-step ablation table (`tasks/ablations/`).
+
+**`wide/`.** Grasp-reorient and pick-place `joint_mask` models trained on their 3,000
+samples plus a supplementary dataset of larger cuboids (sides 5–17 cm) in which the
+grasp-reorient oracle grasps along either side axis (`--oracle-set grasp_axis_power=0`),
+so that the data hold rolls as well as pitches. The shipped tasks name them through the
+sampler's `checkpoints` setting (`{grasp_reorient: wide/joint_mask/grasp_reorient, ...}`,
+resolved against this folder): the bookshelf's 16 cm book and the tasks' roll goals are
+outside the 3,000-sample data.
 
 Validation losses are on objects held out of training (split by object, 10%); they are
 the loss terms of `rpo_framework.learning.losses` (positions: MSE in m^2, orientations:
@@ -51,7 +57,7 @@ the loss terms of `rpo_framework.learning.losses` (positions: MSE in m^2, orient
 
 def rows(root: Path) -> list[dict]:
     out = []
-    for card in sorted(root.glob("*/*/best.json")):
+    for card in sorted([*root.glob("*/*/best.json"), *root.glob("wide/*/*/best.json")]):
         c = json.loads(card.read_text())
         run = card.parent
         hist = list(csv.DictReader((run / "history.csv").open())) if (run / "history.csv").exists() else []
@@ -107,16 +113,26 @@ def main() -> None:
     lines += ["", "## Reproducing\n", "Data (per skill; `datasets/<skill>.manifest.json` are their manifests):", "",
               "```"]
     for name, d in sorted(seen.items()):
-        lines.append(f"rpo datagen --skill {name} --samples {d['samples']} --out data/{name} --workers 2")
+        skill, extra = name, ""
+        if d.get("size_range"):  # a supplementary dataset: its manifest has what made it
+            man = json.loads((HERE.parent / "data" / name / "manifest.json").read_text()) \
+                if (HERE.parent / "data" / name / "manifest.json").exists() else {}
+            skill = man.get("skill", name.removesuffix("_wide"))
+            lo, hi = d["size_range"]
+            extra = f" --size-range {lo} {hi} --seed {man.get('seed', 0)}" + "".join(
+                f" --oracle-set {k}={v}" for k, v in (man.get("oracle_settings") or {}).items())
+        lines.append(f"rpo datagen --skill {skill} --samples {d['samples']} --out data/{name} --workers 2{extra}")
     lines += ["```", "", "Training (one command per file; it writes `models/<variant>/<skill>/`):", "",
               "```"]
     for r in rs:
         model = "pointnet" if r["cls"].startswith("PointNet") else r["variant"]
         note = "" if r["data"]["samples"] >= seen.get(data_name(r["data"]), r["data"])["samples"] else \
             f"   # trained on the first {r['data']['samples']} samples"
+        datas = [Path(x["path"]).name for x in r["data"].get("datasets") or []] or [data_name(r["data"])]
+        out = f" --out models/{r['folder']}" if r["folder"].startswith("wide/") else ""
         lines.append(f"OMP_NUM_THREADS=1 rpo train --skill {r['skill']} --model {model} "
-                     f"--data data/{data_name(r['data'])} --epochs {max(args.epochs, r['epochs'])} "
-                     f"--patience {r['patience'] or args.patience}{note}")
+                     + " ".join(f"--data data/{x}" for x in datas)
+                     + f"{out} --epochs {max(args.epochs, r['epochs'])} --patience {r['patience'] or args.patience}{note}")
     lines += ["```", "", "Then `python models/make_card.py` rewrites this file.", ""]
     (HERE / "README.md").write_text("\n".join(lines))
     print(f"wrote {HERE / 'README.md'} ({len(rs)} models, {total:.1f} MB)")
