@@ -76,7 +76,7 @@ import numpy as np
 from rpo_framework import hookimpl
 from rpo_framework.datagen.format import MASK_THRESHOLD
 from rpo_framework.errors import RpoError
-from rpo_framework.geometry import (rotation_between, centered_features, downsample_uniform, from_pose7, icp, make_transform,
+from rpo_framework.geometry import (as_registration_target, rotation_between, centered_features, downsample_uniform, from_pose7, icp, make_transform,
                                     project_se2, rotation_about, transform_points)
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.learning import default_models_dir, default_run_dir
@@ -336,6 +336,7 @@ class _CVAESampler(Sampler):
         src = points[mask]
         xy = (pred[:3, :3] @ c + pred[:3, 3])[:2]  # predicted planar position of the centroid
         local = crop(xy)
+        local_o3d = as_registration_target(local) if local is not None else None  # once for every init
 
         best = None
         for name in s["icp_inits"]:
@@ -343,7 +344,7 @@ class _CVAESampler(Sampler):
             moved = (src - c) @ R0.T
             T0 = _translation([xy[0], xy[1], top - moved[:, 2].mean()]) @ make_transform(R0) @ _translation(-c)
             if local is not None:
-                reg = icp(src, local, init=T0, max_correspondence_distance=s["icp_max_distance"])
+                reg = icp(src, local_o3d, init=T0, max_correspondence_distance=s["icp_max_distance"])
                 T, fitness, rmse = reg.transform, reg.fitness, reg.inlier_rmse
             else:
                 T, fitness, rmse = T0, float("nan"), float("nan")

@@ -7,6 +7,7 @@ Poses are 4x4 float64 arrays; 7-vectors are ``(x, y, z, qx, qy, qz, qw)`` (xyzw)
 from ._open3d import import_open3d
 from .pointcloud import (
     Plane,
+    as_registration_target,
     box_surface_points,
     centered_features,
     downsample_uniform,
@@ -52,6 +53,7 @@ __all__ = [
     "from_pose7",
     "geodesic_angle",
     "icp",
+    "as_registration_target",
     "import_open3d",
     "invert",
     "make_transform",

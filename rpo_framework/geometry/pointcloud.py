@@ -23,8 +23,17 @@ def _as_cloud(P) -> np.ndarray:
 
 
 def _o3d_cloud(P):
+    """``P`` (N, 3) as an Open3D point cloud (an Open3D cloud is returned as it is)."""
     o3d = import_open3d()
+    if isinstance(P, o3d.geometry.PointCloud):
+        return P
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(_as_cloud(P)))
+
+
+def as_registration_target(P):
+    """``P`` (N, 3) converted once for several :func:`~rpo_framework.geometry.icp` calls onto
+    the same target (an Open3D point cloud; ``icp`` takes it in place of the array)."""
+    return _o3d_cloud(P)
 
 
 def downsample_uniform(P, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -26,7 +26,9 @@ def icp(
     max_correspondence_distance: float = 0.02,
     max_iterations: int = 60,
 ) -> RegistrationResult:
-    """Point-to-point ICP aligning ``source`` (N, 3) to ``target`` (M, 3) from ``init`` (4,4, default I)."""
+    """Point-to-point ICP aligning ``source`` (N, 3) to ``target`` (M, 3, or the result of
+    :func:`~rpo_framework.geometry.pointcloud.as_registration_target` when several sources
+    go onto one target) from ``init`` (4,4, default I)."""
     o3d = import_open3d()
     reg = o3d.pipelines.registration
     init = np.eye(4) if init is None else np.asarray(init, float)
