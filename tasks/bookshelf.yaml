@@ -29,9 +29,17 @@ skeleton:
   - grasp_reorient
   - {skill: pick_place, target: shelf}
 # The book is stood up in a narrower region than the default (x from 0.34 m instead of
-# 0.28 m): the planner then finds a plan in about 13 s (1,410 samples) that executes. Not
+# 0.28 m): the planner then finds a plan in about 6 s (1,410 samples) that executes. Not
 # every plan does: squeezing the 16 cm book across its length, grasp-reorient loses
-# contact on some (planner seed 1 here; seed 2 finds no plan in 300 s).
+# contact on some.
+# The learned samplers do not solve this task yet: with gat_cvae for every step (and the
+# models of models/wide/) the pulls and the grasp-reorient find samples, but no
+# pick-place onto the shelf is feasible from their contacts in 300 s; with gat_cvae for
+# the first four steps and the heuristic for the pick-place a plan is found in 4-22 s,
+# and its grasp-reorient keeps contact for seed 0 only of seeds 0-2:
+#   rpo run tasks/bookshelf.yaml --set samplers.default=gat_cvae \
+#     --set 'samplers.per_skill={pick_place: heuristic}' \
+#     --set 'samplers.settings={gat_cvae: {checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient}}}'
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
 samplers: {default: heuristic}
