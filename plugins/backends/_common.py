@@ -134,7 +134,9 @@ class ArmChain:
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Batched FK: ``q`` (B, 7) -> tip poses (B, 4, 4), joint origins and z axes (B, 7, 3)."""
-        return _chain_fk(self.O, self.base, self.tip, q)
+        from ._ik_kernel import fk
+
+        return fk(self.O, self.base, self.tip, np.ascontiguousarray(np.atleast_2d(q), dtype=float))
 
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip poses (B, 4, 4) and geometric Jacobians (B, 6, 7), world frame, linear rows
@@ -164,22 +166,6 @@ class ArmChain:
         q, done = _dls(self.O, self.base, self.tip, self.lower, self.upper, np.asarray(T, float), seeds, iters,
                        patience, lam, tol_p, tol_r, max_step)
         return q[done]
-
-
-def _chain_fk(O: np.ndarray, base: np.ndarray, tip: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, ...]:
-    """FK of serial z-axis chains: joint origins ``O`` (7, 4, 4), base and tip (4, 4), or
-    the same with a leading row axis (one chain per row of ``q``)."""
-    q = np.atleast_2d(np.asarray(q, float))
-    c, s = np.cos(q)[..., None], np.sin(q)[..., None]
-    M = np.empty((len(q), 7, 4, 4))  # origin_i @ Rz(q_i)
-    M[...] = O
-    M[..., :, 0] = c * O[..., 0] + s * O[..., 1]
-    M[..., :, 1] = c * O[..., 1] - s * O[..., 0]
-    F = np.empty((len(q), 7, 4, 4))  # joint frames in the world
-    T = base
-    for i in range(7):
-        T = np.matmul(T, M[:, i], out=F[:, i])
-    return T @ tip, F[:, :, :3, 3], F[:, :, :3, 2]
 
 
 def _z_cross(Z: np.ndarray, D: np.ndarray) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The compiled inner loop of the backends' numerical IK (numba).
 
-:func:`dls` is the batched damped least squares of :class:`~rpo_plugins.backends._common.ArmChain`
+:func:`fk` is the batched forward kinematics and :func:`dls` the batched damped least squares of :class:`~rpo_plugins.backends._common.ArmChain`
 for serial chains whose joints turn about their local z axes: forward kinematics,
 geometric Jacobian, the damped step ``J^T (J J^T + lam^2 I)^-1 e`` (a 6x6 Cholesky solve),
 the step limit and the joint limits, row by row in compiled loops. The same algorithm in
@@ -39,6 +39,24 @@ def _fk_row(O, base, tip, q, F, Tq):
     for r in range(4):
         for k in range(4):
             Tq[r, k] = prev[r, 0] * tip[0, k] + prev[r, 1] * tip[1, k] + prev[r, 2] * tip[2, k] + prev[r, 3] * tip[3, k]
+
+
+@njit(cache=True)
+def fk(O, base, tip, q):
+    """FK of one chain at every row of ``q`` (B, 7): tip poses (B, 4, 4), joint origins and
+    z axes in the world (B, 7, 3)."""
+    B = q.shape[0]
+    F = np.empty((7, 4, 4))
+    Tq = np.empty((B, 4, 4))
+    P = np.empty((B, 7, 3))
+    Z = np.empty((B, 7, 3))
+    for b in range(B):
+        _fk_row(O, base, tip, q[b], F, Tq[b])
+        for i in range(7):
+            for r in range(3):
+                P[b, i, r] = F[i, r, 3]
+                Z[b, i, r] = F[i, r, 2]
+    return Tq, P, Z
 
 
 @njit(cache=True)
