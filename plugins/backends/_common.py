@@ -346,7 +346,7 @@ class ChainRobot(Robot):
         for seeds, iters in stages:
             sols = chain.solve(T_tip, seeds, iters)
             for q in sols[np.argsort(np.abs(sols - ref).sum(axis=1), kind="stable")]:
-                if not self._verified(arm, q, T_tip):
+                if not self._verify(arm, q, T_tip):
                     continue
                 if avoid_collisions:
                     full[sl] = q
@@ -381,7 +381,7 @@ class ChainRobot(Robot):
         ref = np.clip(np.stack([np.asarray(seeds[a], float).reshape(7) for a in arms]), lo, hi)
         T = np.stack([np.asarray(poses[a], float) for a in arms])
         q, done = _dls(O, base, tip, lo, hi, T, ref, 25, 25, 0.005, 1e-4, 1e-3, 0.8)
-        return {a: (q[i] if done[i] and self._verified(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
+        return {a: (q[i] if done[i] and self._verify(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
 
     def _stacked_chains(self, arms: tuple[str, ...]) -> tuple[np.ndarray, ...]:
         """The chains of ``arms`` stacked one per row: joint origins (A, 7, 4, 4), base and
@@ -395,18 +395,14 @@ class ChainRobot(Robot):
                            np.stack([self._upper[self.arm_slice(a)] for a in arms]))
         return cache[arms]
 
-    def _verified(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
-        """:meth:`_verify` for a row the :class:`ArmChain` reported converged: when the
-        chain agrees with the simulator, convergence (0.1 mm, 0.06 deg by the chain's FK)
-        already implies the 2 mm / 2 deg contract, so nothing is recomputed."""
-        return self._chain_agrees(arm) or self._verify(arm, q7, T_tip)
-
     def _verify(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
-        """Whether ``q7`` puts the tip at ``T_tip`` (2 mm / 2 deg) by the simulator's FK. When
-        the arm's :class:`ArmChain` agrees with the simulator (checked once per robot at
-        random configurations, to 1 micrometre), the chain's FK stands in for it."""
-        fk = self._chain_fk_or_sim(arm)
-        cm, deg = pose_error(fk(arm, q7), T_tip)
+        """Whether ``q7``, a row the :class:`ArmChain` reported converged, puts the tip at
+        ``T_tip`` within 2 mm / 2 deg by the simulator's FK. When the chain agrees with the
+        simulator (:meth:`_chain_agrees`), convergence (0.1 mm, 0.06 deg by the chain's FK)
+        already implies it, so nothing is recomputed."""
+        if self._chain_agrees(arm):
+            return True
+        cm, deg = pose_error(self.fk(arm, q7), T_tip)
         return cm <= IK_TOL_M * 100 and deg <= IK_TOL_DEG
 
     def _chain_agrees(self, arm: str) -> bool:
@@ -419,11 +415,6 @@ class ChainRobot(Robot):
             T_chain = chain.fk(Q)[0]
             agrees[arm] = all(np.abs(self.fk(arm, q) - T).max() < 1e-6 for q, T in zip(Q, T_chain))
         return agrees[arm]
-
-    def _chain_fk_or_sim(self, arm: str):
-        if self._chain_agrees(arm):
-            return lambda a, q: self._chains[a].fk(np.asarray(q, float).reshape(1, 7))[0][0]
-        return self.fk
 
     # ------------------------------------------------------------------ collisions
 
