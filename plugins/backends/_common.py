@@ -86,8 +86,8 @@ def kinematic_urdf(text: str) -> str:
 
 
 class ArmChain:
-    """Numerical IK of one 7-DOF arm from the robot description's joint origins (FK and
-    Jacobians in numpy, the solver's loop compiled: :mod:`~rpo_plugins.backends._ik_kernel`).
+    """Numerical IK of one 7-DOF arm from the robot description's joint origins (FK,
+    Jacobians and the solver's loop compiled: :mod:`~rpo_plugins.backends._ik_kernel`).
 
     pybullet's own ``calculateInverseKinematics`` was measured unfit here: with null-space
     limits it reached 0 of 30 known-reachable palm-down poses, without them it needs ~20
@@ -141,11 +141,9 @@ class ArmChain:
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip poses (B, 4, 4) and geometric Jacobians (B, 6, 7), world frame, linear rows
         first, for ``q`` (B, 7)."""
-        T, P, Z = self.fk(q)
-        J = np.empty((len(T), 6, 7))
-        J[:, :3] = _z_cross(Z, T[:, None, :3, 3] - P)  # z_i x (p - p_i)
-        J[:, 3:] = np.transpose(Z, (0, 2, 1))
-        return T, J
+        from ._ik_kernel import jacobian
+
+        return jacobian(self.O, self.base, self.tip, np.ascontiguousarray(np.atleast_2d(q), dtype=float))
 
     def nearest_seeds(self, T: np.ndarray, k: int) -> np.ndarray:
         """The ``k`` library configurations whose tip poses are closest to ``T``."""
@@ -166,15 +164,6 @@ class ArmChain:
         q, done = _dls(self.O, self.base, self.tip, self.lower, self.upper, np.asarray(T, float), seeds, iters,
                        patience, lam, tol_p, tol_r, max_step)
         return q[done]
-
-
-def _z_cross(Z: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """Row-wise cross products ``Z x D`` of (B, 7, 3) arrays, as (B, 3, 7)."""
-    out = np.empty((Z.shape[0], 3, Z.shape[1]))
-    out[:, 0] = Z[..., 1] * D[..., 2] - Z[..., 2] * D[..., 1]
-    out[:, 1] = Z[..., 2] * D[..., 0] - Z[..., 0] * D[..., 2]
-    out[:, 2] = Z[..., 0] * D[..., 1] - Z[..., 1] * D[..., 0]
-    return out
 
 
 #: A row of :func:`_dls` whose error (m + 0.1 m/rad) has not fallen below this fraction of

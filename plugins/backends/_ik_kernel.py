@@ -1,6 +1,7 @@
 """The compiled inner loop of the backends' numerical IK (numba).
 
-:func:`fk` is the batched forward kinematics and :func:`dls` the batched damped least squares of :class:`~rpo_plugins.backends._common.ArmChain`
+:func:`fk` and :func:`jacobian` are the batched forward kinematics and Jacobians, and
+:func:`dls` the batched damped least squares, of :class:`~rpo_plugins.backends._common.ArmChain`
 for serial chains whose joints turn about their local z axes: forward kinematics,
 geometric Jacobian, the damped step ``J^T (J J^T + lam^2 I)^-1 e`` (a 6x6 Cholesky solve),
 the step limit and the joint limits, row by row in compiled loops. The same algorithm in
@@ -39,6 +40,34 @@ def _fk_row(O, base, tip, q, F, Tq):
     for r in range(4):
         for k in range(4):
             Tq[r, k] = prev[r, 0] * tip[0, k] + prev[r, 1] * tip[1, k] + prev[r, 2] * tip[2, k] + prev[r, 3] * tip[3, k]
+
+
+@njit(cache=True)
+def _jacobian_row(F, Tq, J):
+    """Geometric Jacobian ``J`` (6, 7) of one chain from its joint frames ``F`` and tip pose
+    ``Tq``: linear rows ``z_i x (p - p_i)``, angular rows ``z_i``."""
+    px, py, pz = Tq[0, 3], Tq[1, 3], Tq[2, 3]
+    for i in range(7):
+        zx, zy, zz = F[i, 0, 2], F[i, 1, 2], F[i, 2, 2]
+        dx, dy, dz = px - F[i, 0, 3], py - F[i, 1, 3], pz - F[i, 2, 3]
+        J[0, i] = zy * dz - zz * dy
+        J[1, i] = zz * dx - zx * dz
+        J[2, i] = zx * dy - zy * dx
+        J[3, i], J[4, i], J[5, i] = zx, zy, zz
+
+
+@njit(cache=True)
+def jacobian(O, base, tip, q):
+    """Tip poses (B, 4, 4) and geometric Jacobians (B, 6, 7) of one chain at every row of
+    ``q`` (B, 7)."""
+    B = q.shape[0]
+    F = np.empty((7, 4, 4))
+    Tq = np.empty((B, 4, 4))
+    J = np.empty((B, 6, 7))
+    for b in range(B):
+        _fk_row(O, base, tip, q[b], F, Tq[b])
+        _jacobian_row(F, Tq[b], J[b])
+    return Tq, J
 
 
 @njit(cache=True)
@@ -146,14 +175,7 @@ def dls(O, base, tip, lower, upper, chain, T, target, seeds, iters, patience, la
                 e[3] = (R[2, 1] - R[1, 2]) * f
                 e[4] = (R[0, 2] - R[2, 0]) * f
                 e[5] = (R[1, 0] - R[0, 1]) * f
-            px, py, pz = Tq[b, 0, 3], Tq[b, 1, 3], Tq[b, 2, 3]
-            for i in range(7):
-                zx, zy, zz = F[b, i, 0, 2], F[b, i, 1, 2], F[b, i, 2, 2]
-                dx, dy, dz = px - F[b, i, 0, 3], py - F[b, i, 1, 3], pz - F[b, i, 2, 3]
-                J[0, i] = zy * dz - zz * dy
-                J[1, i] = zz * dx - zx * dz
-                J[2, i] = zx * dy - zy * dx
-                J[3, i], J[4, i], J[5, i] = zx, zy, zz
+            _jacobian_row(F[b], Tq[b], J)
             for r in range(6):
                 for k in range(r + 1):
                     s = 0.0
