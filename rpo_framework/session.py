@@ -203,16 +203,15 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
         report = RunReport(task=task.name, seed=session.seed, plan=None, observation=None)
         report.images["before"] = session.backend.render()
         report.start_pose = session.backend.object_pose()
-        report.goal_pose = task.goal_pose(task.start_pose())
+        goals = task.goal_poses(task.start_pose())  # the nominal goal first, then its symmetric equivalents
+        report.goal_pose = goals[0]
         plan_result, obs, _ = session.plan(progress)
         report.plan, report.observation = plan_result, obs
         if plan_result.found and execute:
             report.executed = session.execute(plan_result, on_step, progress)
             report.replans = session.replans
             report.final_pose = session.backend.object_pose()
-            # the nearest of the goal poses the object's symmetries make equivalent
-            cm, deg = min((pose_error(report.final_pose, G) for G in task.goal_poses(task.start_pose())),
-                          key=lambda e: (e[1], e[0]))
+            cm, deg = min((pose_error(report.final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
             report.pose_error_cm, report.pose_error_deg = cm, deg
             ex = task.execution
             report.success = (len(report.executed) == len(plan_result.steps) and all(o.result.ok for o in report.executed)
