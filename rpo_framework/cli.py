@@ -227,13 +227,14 @@ def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g
           val_fraction: float = typer.Option(0.1, help="Fraction of objects held out for validation."),
           seed: int = typer.Option(0, help="Seed of the split, initialisation and batches."),
           resume: bool = typer.Option(False, "--resume", help="Continue from the last checkpoint in --out."),
-          loss: Optional[List[str]] = typer.Option(None, "--loss", help="Loss weight KEY=VALUE (position, orientation, mask, kl, subgoal, contact); repeatable.")) -> None:
+          loss: Optional[List[str]] = typer.Option(None, "--loss", help="Loss weight KEY=VALUE (position, orientation, mask, kl, subgoal, contact); repeatable."),
+          init_from: Optional[Path] = typer.Option(None, "--init-from", help="Start from this checkpoint's weights (run folder or model card of the same variant, arms and size), e.g. fine-tune pick_place from grasp_reorient.")) -> None:
     """Train a learned sampler (GAT-CVAE or PointNet++-CVAE) on data from rpo datagen."""
     from .learning.cli import train_command
 
     res = train_command(skill=skill, model=model, data=data if len(data) > 1 else data[0], out=out_dir, epochs=epochs, batch_size=batch_size,
                         resume=resume, seed=seed, lr=lr, val_fraction=val_fraction, patience=patience,
-                        loss_weights=loss)
+                        loss_weights=loss, init_from=init_from)
     out.print(f"trained {model} for {skill}: {res.epochs_run} epochs, best validation loss {res.best_loss:.4f} "
               f"(epoch {res.best_epoch}){' — stopped early' if res.stopped_early else ''}; checkpoints in {res.out_dir}/")
 

@@ -33,7 +33,8 @@ def _check_folder(data: Path, skill: str) -> None:
 def train_command(skill: str, model: str = "joint_mask", data: str | Path | Sequence[str | Path] | None = None,
                   out: str | Path | None = None, epochs: int = 100, batch_size: int = 64, resume: bool = False,
                   seed: int = 0, lr: float = 1e-3, val_fraction: float = 0.1, patience: int = 10,
-                  progress: bool = True, threads: int | None = None, loss_weights: Sequence[str] | dict | None = None):
+                  progress: bool = True, threads: int | None = None, loss_weights: Sequence[str] | dict | None = None,
+                  init_from: str | Path | None = None):
     """Train ``model`` for ``skill`` on the dataset folder ``data`` (or several folders,
     whose samples are concatenated: :class:`~rpo_framework.learning.data.SkillDataset`); returns the
     :class:`~rpo_framework.learning.train.TrainResult`.
@@ -78,7 +79,7 @@ def train_command(skill: str, model: str = "joint_mask", data: str | Path | Sequ
 
     return train(skill, model, data, out, epochs=epochs, batch_size=batch_size, lr=lr, val_fraction=val_fraction,
                  patience=patience, seed=seed, resume=resume, progress=progress, num_threads=threads,
-                 loss_weights=weights)
+                 loss_weights=weights, init_from=init_from)
 
 
 def _parse_weights(values: Sequence[str] | dict | None) -> dict[str, float] | None:

@@ -160,7 +160,7 @@ def train(skill: str, model_variant: str, data_dir: str | Path | Sequence[str | 
           batch_size: int = 64, lr: float = 1e-3, val_fraction: float = 0.1, patience: int | None = 10,
           seed: int = 0, resume: bool = False, progress: bool = True, *,
           model_options: Mapping[str, Any] | None = None, loss_weights: Mapping[str, float] | None = None,
-          num_threads: int | None = None) -> TrainResult:
+          num_threads: int | None = None, init_from: str | Path | None = None) -> TrainResult:
     """Train the ``model_variant`` CVAE of ``skill`` on ``data_dir`` into ``out_dir``.
 
     Args:
@@ -181,6 +181,9 @@ def train(skill: str, model_variant: str, data_dir: str | Path | Sequence[str | 
         loss_weights: overrides of :class:`~rpo_framework.learning.losses.LossWeights`.
         num_threads: torch intra-op threads (default: the CPUs available to the process);
             the previous setting is restored afterwards.
+        init_from: a checkpoint (run folder or model card) whose weights start a new run
+            (fine-tuning, e.g. a pick-place model from a grasp-reorient one); it must be of
+            the same variant, arm count and hyper-parameters. Not with ``resume``.
     """
     if model_variant not in MODEL_VARIANTS:
         raise RpoError(f"unknown model variant {model_variant!r}; known: {sorted(MODEL_VARIANTS)}")
@@ -190,6 +193,8 @@ def train(skill: str, model_variant: str, data_dir: str | Path | Sequence[str | 
         weights = LossWeights.from_dict(loss_weights)
     except ValueError as exc:
         raise RpoError(str(exc)) from None
+    if resume and init_from is not None:
+        raise RpoError("--init-from starts a new run; it cannot be combined with --resume")
     out_dir = Path(out_dir)
     data = resolve_dataset(skill, data_dir)
     train_set, val_set = split_by_object(data, val_fraction, seed)
@@ -232,6 +237,8 @@ def train(skill: str, model_variant: str, data_dir: str | Path | Sequence[str | 
                     model = build_model(model_variant, n_arms=len(data.arms), **dict(model_options or {}))
                 except (TypeError, ValueError) as exc:
                     raise RpoError(f"bad model options {dict(model_options or {})}: {exc}") from None
+            if init_from is not None:
+                training_info["init_from"] = _init_weights(model, init_from, list(data.arms))
             optimizer = torch.optim.Adam(model.parameters(), lr=lr)
             history, start_epoch, best_loss, best_epoch = [], 0, math.inf, 0
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -274,6 +281,18 @@ def train(skill: str, model_variant: str, data_dir: str | Path | Sequence[str | 
         return TrainResult(out_dir, epochs_run, best_epoch, best_loss, stopped_early, history)
     finally:
         torch.set_num_threads(previous_threads)
+
+
+def _init_weights(model: PoseCVAE, source: str | Path, arms: list[str]) -> dict[str, Any]:
+    """Copy the weights of the checkpoint ``source`` into ``model``; what the card records."""
+    src, card = load_checkpoint(source)
+    if src.variant != model.variant or src.hparams != model.hparams or list(card["arms"]) != arms:
+        raise RpoError(f"--init-from {source}: a {card['model'].get('class')} {src.variant} model for arms "
+                       f"{card['arms']} with {src.hparams}; this run builds {model.variant} for arms {arms} "
+                       f"with {model.hparams}")
+    model.load_state_dict(src.state_dict())
+    return {"path": str(source), "skill": card.get("skill"), "epoch": card.get("epoch"),
+            "weights_sha256": card.get("weights_sha256")}
 
 
 def _resume_model(out_dir: Path, variant: str, skill: str, data: SkillDataset,

@@ -215,3 +215,29 @@ def test_train_command_checks_its_input(pull_data, tmp_path):
                       batch_size=32, progress=False, threads=1)
     card = json.loads((r.out_dir / "best.json").read_text())
     assert card["skill"] == "pull_left" and card["arms"] == ["left"] and card["dataset"]["reflected"]
+
+
+def test_init_from_starts_a_new_run_from_another_checkpoint(pull_data, grasp_data, tmp_path):
+    src = tmp_path / "src"
+    train("grasp_reorient", "joint_mask", grasp_data, src, epochs=1, batch_size=16, val_fraction=0.2,
+          patience=None, progress=False, model_options=TINY_GAT, num_threads=1)
+    # a one-epoch run at lr ~ 0 keeps the source's weights: the copy is exact
+    out = tmp_path / "ft"
+    train("grasp_reorient", "joint_mask", grasp_data, out, epochs=1, batch_size=16, lr=1e-12, val_fraction=0.2,
+          patience=None, progress=False, model_options=TINY_GAT, num_threads=1, init_from=src)
+    a = torch.load(src / "best.pt", weights_only=True)
+    b = torch.load(out / "last.pt", weights_only=True)
+    assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
+    card = json.loads((out / "last.json").read_text())
+    assert card["training"]["init_from"]["skill"] == "grasp_reorient"
+    assert card["training"]["init_from"]["weights_sha256"] == json.loads((src / "best.json").read_text())["weights_sha256"]
+    # another architecture, another arm set, or with --resume: refused
+    with pytest.raises(RpoError, match="init-from"):
+        train("grasp_reorient", "joint_mask", grasp_data, tmp_path / "x", epochs=1, progress=False,
+              model_options={**TINY_GAT, "hidden": 16}, num_threads=1, init_from=src)
+    with pytest.raises(RpoError, match="init-from"):
+        train("pull_right", "joint_mask", pull_data, tmp_path / "y", epochs=1, progress=False,
+              model_options=TINY_GAT, num_threads=1, init_from=src)
+    with pytest.raises(RpoError, match="resume"):
+        train("grasp_reorient", "joint_mask", grasp_data, out, epochs=2, progress=False, resume=True,
+              num_threads=1, init_from=src)
