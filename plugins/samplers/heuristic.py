@@ -27,15 +27,12 @@ front direction.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
-from rpo_framework.geometry import (box_surface_points, estimate_normals, icp, invert, make_transform,
-                                    oriented_bounding_box, rotation_about, rotation_between, segment_planes, transform_points,
-                                    transform_vectors)
+from rpo_framework.geometry import (ObjectSurface, icp, invert, make_transform, object_surface,
+                                    rotation_about, rotation_between, transform_points, transform_vectors)
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.palm import lowest_palm_z, palm_frame
@@ -89,16 +86,6 @@ def _front_down_both(axis: np.ndarray, R_o: np.ndarray, rng: np.random.Generator
     return rotation_about(axis, np.radians(rng.uniform(-slack, slack))) @ b
 
 
-@dataclass
-class _ObjectModel:
-    """Per-observed-object geometry, in the root cloud's frame."""
-
-    points: np.ndarray
-    normals: np.ndarray
-    planes: list[Plane]
-    on_face: np.ndarray  # points that belong to a segmented plane
-
-
 class HeuristicSampler(Sampler):
     """Hand-designed baseline sampler for pull, push, grasp-reorient and pick-place."""
 
@@ -109,30 +96,16 @@ class HeuristicSampler(Sampler):
         if unknown:
             raise RpoError(f"heuristic sampler: unknown settings {sorted(unknown)}; known: {sorted(_SETTINGS)}")
         super().__init__(**{**_SETTINGS, **settings})
-        self._models: dict[tuple[int, int], _ObjectModel] = {}
+        self._models: dict[tuple[int, int], ObjectSurface] = {}
 
     # ---------------------------------------------------------------------- per-object model
 
-    def _model(self, cloud: CloudState) -> _ObjectModel:
+    def _model(self, cloud: CloudState) -> ObjectSurface:
         root_pts = transform_points(invert(cloud.T_from_root), cloud.points)
         key = (cloud.root_id, len(cloud.points))
         m = self._models.get(key)
         if m is None:
-            normals = estimate_normals(root_pts)
-            planes = segment_planes(root_pts, normals)
-            explained = sum(len(p.indices) for p in planes) / max(len(root_pts), 1)
-            if explained < self.settings["plane_fit_min"] or len(planes) < 4:
-                # curved object: use its oriented bounding box, as in the paper
-                T_box, ext = oriented_bounding_box(root_pts)
-                root_pts = box_surface_points(T_box, ext, spacing=0.004)
-                normals = estimate_normals(root_pts)
-                planes = segment_planes(root_pts, normals)
-            # face normals are more accurate than per-point estimates near edges
-            on_face = np.zeros(len(root_pts), bool)
-            for pl in planes:
-                normals[pl.indices] = pl.normal
-                on_face[pl.indices] = True
-            m = _ObjectModel(root_pts, normals, planes, on_face)
+            m = object_surface(root_pts, self.settings["plane_fit_min"])
             self._models[key] = m
         return m
 
@@ -214,7 +187,7 @@ class HeuristicSampler(Sampler):
         return (make_transform(p=[c[0] + d[0], c[1] + d[1], 0.0]) @ make_transform(rotation_about([0, 0, 1], th))
                 @ make_transform(p=[-c[0], -c[1], 0.0]))
 
-    def _reorient(self, cloud: CloudState, model: _ObjectModel, skill: Skill, ctx: SampleContext) -> SkillParams | None:
+    def _reorient(self, cloud: CloudState, model: ObjectSurface, skill: Skill, ctx: SampleContext) -> SkillParams | None:
         s, rng = self.settings, ctx.rng
         T_root = cloud.T_from_root
         pts = transform_points(T_root, model.points)

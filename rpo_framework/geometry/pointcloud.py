@@ -194,3 +194,43 @@ def nearest_along_ray(P, origin, direction, max_dist: float = 0.1, step: float =
     samples = np.asarray(origin, float) + t[:, None] * (d / np.linalg.norm(d))
     dist, idx = cKDTree(P).query(samples)
     return P[idx[np.argmin(dist)]].copy()
+
+
+@dataclass(eq=False)
+class ObjectSurface:
+    """An object cloud with per-point outward normals, its segmented faces, and which points
+    lie on one (:func:`object_surface`)."""
+
+    points: np.ndarray  # (N, 3)
+    normals: np.ndarray  # (N, 3) unit, outward; a face's points carry the face's normal
+    planes: list[Plane]
+    on_face: np.ndarray  # (N,) bool
+    _tree: cKDTree | None = None
+
+    def nearest(self, query) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (M,) and indices (M,) of the surface points nearest ``query`` (M, 3)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        return self._tree.query(np.asarray(query, float).reshape(-1, 3))
+
+
+def object_surface(P, plane_fit_min: float = 0.85) -> ObjectSurface:
+    """Normals and faces of an object cloud ``P`` (N, 3): Open3D normals, planes segmented on
+    them (:func:`segment_planes`), each face's points given the face's normal (more accurate
+    than per-point estimates near edges). A cloud that planes explain less than
+    ``plane_fit_min`` of, or with fewer than four planes (a cylinder, a bottle), is replaced by
+    points on its oriented bounding box, as the paper's baseline does."""
+    pts = _as_cloud(P)
+    normals = estimate_normals(pts)
+    planes = segment_planes(pts, normals)
+    explained = sum(len(p.indices) for p in planes) / max(len(pts), 1)
+    if explained < plane_fit_min or len(planes) < 4:
+        T_box, ext = oriented_bounding_box(pts)
+        pts = box_surface_points(T_box, ext, spacing=0.004)
+        normals = estimate_normals(pts)
+        planes = segment_planes(pts, normals)
+    on_face = np.zeros(len(pts), bool)
+    for pl in planes:
+        normals[pl.indices] = pl.normal
+        on_face[pl.indices] = True
+    return ObjectSurface(pts, normals, planes, on_face)
