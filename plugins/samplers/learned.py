@@ -52,6 +52,16 @@ Settings (all optional):
     than ``min_mask_points`` do, the most probable ones are used.
 ``contact`` (``random``), ``icp_inits`` (``[pitch, predicted, mask_normal]``),
 ``icp_max_distance`` (0.02 m), ``icp_crop_radius`` (0.15 m).
+``align_contacts`` (``true``), ``align_max_deg`` (45), ``align_max_distance`` (0.02 m)
+    Each predicted palm is turned, by the smallest rotation, so that its pad lies flat on
+    the cloud's surface: its normal becomes the outward normal of the nearest point of the
+    object's surface model (:func:`~rpo_framework.geometry.object_surface`: Open3D normals
+    and segmented faces, once per observed object), when that point is within
+    ``align_max_distance`` and the turn is at most ``align_max_deg``; otherwise the palm
+    stays as predicted. The network places contacts on the right faces, but its normals
+    are off by several degrees (median 6 deg on pick-place data, up to 30 deg on objects
+    larger than its data's), and a tilted flat palm touches a face with an edge: turn it off
+    (``false``) for the paper's sampler as it is.
 ``latent_scale`` (``1.0``)
     Latents are drawn from ``N(0, s^2 I)`` with ``s = latent_scale``: the paper's prior at
     1; above 1 the proposals spread wider (a sampling temperature).
@@ -76,8 +86,9 @@ import numpy as np
 from rpo_framework import hookimpl
 from rpo_framework.datagen.format import MASK_THRESHOLD
 from rpo_framework.errors import RpoError
-from rpo_framework.geometry import (as_registration_target, rotation_between, centered_features, downsample_uniform, from_pose7, icp, make_transform,
-                                    project_se2, rotation_about, transform_points)
+from rpo_framework.geometry import (as_registration_target, centered_features, downsample_uniform, from_pose7, icp, invert,
+                                    make_transform, object_surface, project_se2, rotation_about, rotation_between,
+                                    transform_points)
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.learning import default_models_dir, default_run_dir
 
@@ -94,6 +105,9 @@ _SETTINGS: dict[str, Any] = {
     "torch_threads": 1,
     "latent_scale": 1.0,
     "fixed_subgoal_oversample": 8,
+    "align_contacts": True,
+    "align_max_deg": 45.0,
+    "align_max_distance": 0.02,
 }
 #: Points more than this far below the surface count as penetrating it (ICP scoring).
 _PENETRATION_TOL = 0.005
@@ -148,6 +162,10 @@ class _CVAESampler(Sampler):
             scale = float("nan")
         if not 0.0 < scale <= 10.0:
             raise RpoError(f"{self.name} sampler: latent_scale must be a number in (0, 10], got {merged['latent_scale']!r}")
+        if not isinstance(merged["align_contacts"], bool):
+            raise RpoError(f"{self.name} sampler: align_contacts must be true or false")
+        if not 0.0 < float(merged["align_max_deg"]) <= 180.0 or not float(merged["align_max_distance"]) > 0.0:
+            raise RpoError(f"{self.name} sampler: align_max_deg must be in (0, 180] and align_max_distance positive")
         if not isinstance(merged["fixed_subgoal_oversample"], int) or merged["fixed_subgoal_oversample"] < 1:
             raise RpoError(f"{self.name} sampler: fixed_subgoal_oversample must be a positive integer")
         threads = merged["torch_threads"]
@@ -158,6 +176,7 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: checkpoints must be a folder or a mapping skill -> path")
         super().__init__(**merged)
         self._models: dict[str, tuple[Any, dict[str, Any]]] = {}
+        self._surfaces: dict[tuple[int, int], Any] = {}
 
     # ------------------------------------------------------------------------- models
 
@@ -246,6 +265,8 @@ class _CVAESampler(Sampler):
             picks = rng.integers(0, P, size=n)
             chosen = T_pc_all[np.arange(n), picks]
         T_pc = contact_from_centred(chosen, c)  # (n, A, 4, 4)
+        if self.settings["align_contacts"]:
+            T_pc = self._align_contacts(T_pc, cloud)
 
         surface = context.target_surface or cloud.surface or "table"
         mask_prob = out.get("mask")
@@ -279,6 +300,34 @@ class _CVAESampler(Sampler):
             results.append(SkillParams(T_o=T_o, T_pc={a: T_pc[i, j] for j, a in enumerate(arms)}, mask=mask,
                                        target_surface=surface, info=info))
         return results
+
+    def _surface(self, cloud: CloudState):
+        """The object's surface model in its root frame (cached per observed object)."""
+        key = (cloud.root_id, len(cloud.points))
+        surf = self._surfaces.get(key)
+        if surf is None:
+            surf = object_surface(transform_points(invert(cloud.T_from_root), cloud.points))
+            self._surfaces = {key: surf}  # the planner works on one observed object at a time
+        return surf
+
+    def _align_contacts(self, T_pc: np.ndarray, cloud: CloudState) -> np.ndarray:
+        """Turn each palm of ``T_pc`` (n, A, 4, 4) flat onto the nearest face (see the
+        ``align_contacts`` setting)."""
+        if cloud.points is None or len(cloud.points) < 10:
+            return T_pc
+        s = self.settings
+        surf = self._surface(cloud)
+        T_root = np.asarray(cloud.T_from_root, float)
+        flat = T_pc.reshape(-1, 4, 4).copy()
+        p_root = transform_points(invert(T_root), flat[:, :3, 3])
+        dist, idx = surf.nearest(p_root)
+        n = surf.normals[idx] @ T_root[:3, :3].T  # outward normals, node frame
+        y = flat[:, :3, 1]
+        cos = np.einsum("ij,ij->i", y, n)
+        ok = (dist <= float(s["align_max_distance"])) & (cos >= np.cos(np.radians(float(s["align_max_deg"]))))
+        for i in np.flatnonzero(ok):
+            flat[i, :3, :3] = rotation_between(y[i], n[i]) @ flat[i, :3, :3]
+        return flat.reshape(T_pc.shape)
 
     # ----------------------------------------------------------------------- subgoals
 

@@ -209,3 +209,30 @@ def test_latent_scale_and_fixed_subgoal_oversampling(trained_models):
         GATCVAESampler(latent_scale=0)
     with pytest.raises(RpoError, match="fixed_subgoal_oversample"):
         GATCVAESampler(fixed_subgoal_oversample=0)
+
+
+def test_contacts_are_turned_flat_onto_the_nearest_face(trained_models):
+    from rpo_framework.geometry import object_surface
+
+    s, cloud = observed()
+    faces = np.array([pl.normal for pl in object_surface(cloud.points).planes])
+    as_is = GATCVAESampler(checkpoints=trained_models, align_contacts=False).sample(cloud, GRASP, context(3), 20)
+    flat = GATCVAESampler(checkpoints=trained_models).sample(cloud, GRASP, context(3), 20)
+    turned = 0
+    for a, b in zip(as_is, flat):
+        for arm in GRASP.arms:
+            Ta, Tb = a.T_pc[arm], b.T_pc[arm]
+            np.testing.assert_allclose(Ta[:3, 3], Tb[:3, 3])  # the position is the network's
+            np.testing.assert_allclose(Tb[:3, :3] @ Tb[:3, :3].T, np.eye(3), atol=1e-9)
+            if not np.allclose(Ta[:3, :3], Tb[:3, :3]):
+                turned += 1
+                assert np.max(faces @ Tb[:3, 1]) > np.cos(np.radians(1.0))  # now on a face normal
+                # the smallest turn: the palm's front moves no more than its normal does
+                turn = np.degrees(np.arccos(np.clip(Ta[:3, 1] @ Tb[:3, 1], -1, 1)))
+                front = np.degrees(np.arccos(np.clip(Ta[:3, 2] @ Tb[:3, 2], -1, 1)))
+                assert 0 < turn <= 45.0 and front <= turn + 1e-6
+    assert turned > 0
+    with pytest.raises(RpoError, match="align_contacts"):
+        GATCVAESampler(align_contacts="yes")
+    with pytest.raises(RpoError, match="align_max_deg"):
+        GATCVAESampler(align_max_deg=0)
