@@ -110,12 +110,15 @@ class Session:
         ``execution.replan`` the object is observed before every later step and, when it
         is off the planned cloud by more than ``replan_cm`` / ``replan_deg`` (registered
         with ICP), the rest of the skeleton is planned anew from what is seen; when no new
-        plan is found within ``replan_timeout_s`` the old one goes on."""
+        plan is found within ``replan_timeout_s`` the old one goes on. A step that misses
+        its subgoal (``SkillResult.ok`` false) ends the execution, unless replanning is on
+        and allowed again: the next step then plans anew from where the object is, and
+        the execution ends only when that finds no plan."""
         outcomes: list[StepOutcome] = []
         ex = self.task.execution
         steps, offset, replans = list(plan.steps), 0, 0
         self.replans: list[dict] = []
-        i = 0
+        i, missed = 0, False
         while i < len(steps):
             step = steps[i]
             k = offset + i
@@ -140,13 +143,18 @@ class Session:
                     if new.found:  # otherwise go on with the plan as it was
                         steps, offset, i = list(new.steps), k, 0
                         step = steps[0]
+                    elif missed:  # the last step missed and nothing reaches the goal from here
+                        break
+            elif missed:
+                break
             spec = self.steps[offset + i]
             res = spec.skill.execute(step.params, step.cloud_before, self.backend, step.feasibility)
             out = StepOutcome(step=offset + i, skill=step.skill, result=res, image=self.backend.render())
             outcomes.append(out)
             if on_step:
                 on_step(out)
-            if not res.ok:
+            missed = not res.ok
+            if missed and not (ex.replan and replans < ex.max_replans):
                 break
             i += 1
         return outcomes
@@ -214,7 +222,10 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
             cm, deg = min((pose_error(report.final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
             report.pose_error_cm, report.pose_error_deg = cm, deg
             ex = task.execution
-            report.success = (len(report.executed) == len(plan_result.steps) and all(o.result.ok for o in report.executed)
+            # every step of the skeleton ran, the last one reached its subgoal and the object is at
+            # the goal (a step that missed its subgoal and was recovered by replanning is reported)
+            last = report.executed[-1] if report.executed else None
+            report.success = (last is not None and last.step == len(plan_result.steps) - 1 and last.result.ok
                               and cm <= ex.success_cm and deg <= ex.success_deg)
         return report
     finally:

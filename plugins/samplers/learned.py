@@ -52,13 +52,14 @@ Settings (all optional):
     than ``min_mask_points`` do, the most probable ones are used.
 ``contact`` (``random``), ``icp_inits`` (``[pitch, predicted, mask_normal]``),
 ``icp_max_distance`` (0.02 m), ``icp_crop_radius`` (0.15 m).
-``align_contacts`` (``true``), ``align_max_deg`` (45), ``align_max_distance`` (0.02 m)
+``align_contacts`` (``true``), ``align_max_deg`` (45), ``align_max_distance`` (0.01 m)
     Each predicted palm is turned, by the smallest rotation, so that its pad lies flat on
-    the cloud's surface: its normal becomes the outward normal of the nearest point of the
-    object's surface model (:func:`~rpo_framework.geometry.object_surface`: Open3D normals
-    and segmented faces, once per observed object), when that point is within
-    ``align_max_distance`` and the turn is at most ``align_max_deg``; otherwise the palm
-    stays as predicted. The network places contacts on the right faces, but its normals
+    the cloud's surface: its normal becomes the outward normal of the face point its normal
+    line meets (searched 3 cm either side, as contact refinement does, on the object's
+    surface model :func:`~rpo_framework.geometry.object_surface`: Open3D normals and
+    segmented faces, once per observed object), when that point is within
+    ``align_max_distance`` of the line and the turn is at most ``align_max_deg``; otherwise
+    the palm stays as predicted. The network places contacts on the right faces, but its normals
     are off by several degrees (median 6 deg on pick-place data, up to 30 deg on objects
     larger than its data's), and a tilted flat palm touches a face with an edge: turn it off
     (``false``) for the paper's sampler as it is.
@@ -107,8 +108,10 @@ _SETTINGS: dict[str, Any] = {
     "fixed_subgoal_oversample": 8,
     "align_contacts": True,
     "align_max_deg": 45.0,
-    "align_max_distance": 0.02,
+    "align_max_distance": 0.01,
 }
+#: How far along a predicted palm's normal (either side) the face it aligns to is searched.
+_ALIGN_SEARCH = 0.03
 #: Points more than this far below the surface count as penetrating it (ICP scoring).
 _PENETRATION_TOL = 0.005
 
@@ -311,20 +314,28 @@ class _CVAESampler(Sampler):
         return surf
 
     def _align_contacts(self, T_pc: np.ndarray, cloud: CloudState) -> np.ndarray:
-        """Turn each palm of ``T_pc`` (n, A, 4, 4) flat onto the nearest face (see the
-        ``align_contacts`` setting)."""
+        """Turn each palm of ``T_pc`` (n, A, 4, 4) flat onto the face its normal line meets
+        (see the ``align_contacts`` setting)."""
         if cloud.points is None or len(cloud.points) < 10:
             return T_pc
         s = self.settings
         surf = self._surface(cloud)
         T_root = np.asarray(cloud.T_from_root, float)
         flat = T_pc.reshape(-1, 4, 4).copy()
-        p_root = transform_points(invert(T_root), flat[:, :3, 3])
-        dist, idx = surf.nearest(p_root)
-        n = surf.normals[idx] @ T_root[:3, :3].T  # outward normals, node frame
+        R_inv = T_root[:3, :3].T
+        origin = transform_points(invert(T_root), flat[:, :3, 3])  # root frame
         y = flat[:, :3, 1]
+        # the line through each contact along its normal, as contact refinement searches it
+        t = np.arange(-_ALIGN_SEARCH, _ALIGN_SEARCH + 1e-9, 0.002)
+        line = origin[:, None, :] - t[None, :, None] * (y @ R_inv.T)[:, None, :]
+        dist, idx = surf.nearest(line.reshape(-1, 3))
+        dist, idx = dist.reshape(len(flat), -1), idx.reshape(len(flat), -1)
+        best = np.argmin(dist, axis=1)
+        rows = np.arange(len(flat))
+        n = surf.normals[idx[rows, best]] @ T_root[:3, :3].T  # outward normals, node frame
         cos = np.einsum("ij,ij->i", y, n)
-        ok = (dist <= float(s["align_max_distance"])) & (cos >= np.cos(np.radians(float(s["align_max_deg"]))))
+        ok = (dist[rows, best] <= float(s["align_max_distance"])) & \
+            (cos >= np.cos(np.radians(float(s["align_max_deg"]))))
         for i in np.flatnonzero(ok):
             flat[i, :3, :3] = rotation_between(y[i], n[i]) @ flat[i, :3, :3]
         return flat.reshape(T_pc.shape)
