@@ -43,10 +43,14 @@ falling). These are the models of the single-step ablation table (`tasks/ablatio
 **`wide/`.** Grasp-reorient and pick-place `joint_mask` models trained on their 3,000
 samples plus a supplementary dataset of larger cuboids (sides 5–17 cm) in which the
 grasp-reorient oracle grasps along either side axis (`--oracle-set grasp_axis_power=0`),
-so that the data hold rolls as well as pitches. The shipped tasks name them through the
+so that the data hold rolls as well as pitches. `tasks/bookshelf.yaml` names them through the
 sampler's `checkpoints` setting (`{grasp_reorient: wide/joint_mask/grasp_reorient, ...}`,
 resolved against this folder): the bookshelf's 16 cm book and the tasks' roll goals are
-outside the 3,000-sample data.
+outside the 3,000-sample data. The pick-place model is fine-tuned from the wide
+grasp-reorient one (`rpo train --init-from`, same architecture): trained from scratch, every
+pick-place run stalled at a contact-orientation loss of 0.09 (palm normals about 25 deg off,
+near the mean of the data's), and the fine-tuned one reaches 0.03 and val total 0.115 (from
+0.196).
 
 Validation losses are on objects held out of training (split by object, 10%); they are
 the loss terms of `rpo_framework.learning.losses` (positions: MSE in m^2, orientations:
@@ -68,6 +72,7 @@ def rows(root: Path) -> list[dict]:
             "params": c.get("parameters"), "size_mb": size / 1e6, "epochs": len(hist), "best": c.get("epoch"),
             "data": c["dataset"], "m": m, "seconds": sum(float(h.get("seconds", 0) or 0) for h in hist),
             "folder": run.relative_to(root).as_posix(), "patience": c.get("training", {}).get("patience"),
+            "init_from": c.get("training", {}).get("init_from"),
         })
     return out
 
@@ -130,6 +135,9 @@ def main() -> None:
             f"   # trained on the first {r['data']['samples']} samples"
         datas = [Path(x["path"]).name for x in r["data"].get("datasets") or []] or [data_name(r["data"])]
         out = f" --out models/{r['folder']}" if r["folder"].startswith("wide/") else ""
+        if r["init_from"]:  # fine-tuned from another model of this folder
+            src = Path(r["init_from"]["path"]).as_posix()
+            out += f" --init-from {src if src.startswith('models/') else 'models/' + src}"
         lines.append(f"OMP_NUM_THREADS=1 rpo train --skill {r['skill']} --model {model} "
                      + " ".join(f"--data data/{x}" for x in datas)
                      + f"{out} --epochs {max(args.epochs, r['epochs'])} --patience {r['patience'] or args.patience}{note}")

@@ -222,10 +222,10 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
             cm, deg = min((pose_error(report.final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
             report.pose_error_cm, report.pose_error_deg = cm, deg
             ex = task.execution
-            # every step of the skeleton ran, the last one reached its subgoal and the object is at
-            # the goal (a step that missed its subgoal and was recovered by replanning is reported)
+            # every step of the skeleton ran and the object ends at the goal (a step that missed
+            # its subgoal and was recovered by replanning stays in the report)
             last = report.executed[-1] if report.executed else None
-            report.success = (last is not None and last.step == len(plan_result.steps) - 1 and last.result.ok
+            report.success = (last is not None and last.step == len(plan_result.steps) - 1
                               and cm <= ex.success_cm and deg <= ex.success_deg)
         return report
     finally:

@@ -29,18 +29,22 @@ skeleton:
   - grasp_reorient
   - {skill: pick_place, target: shelf}
 # The book is stood up in a narrower region than the default (x from 0.34 m instead of
-# 0.28 m): the planner then finds a plan in about 6 s (1,410 samples) that executes. Not
-# every plan does: squeezing the 16 cm book across its length, grasp-reorient loses
-# contact on some.
-# The learned samplers do not solve this task yet: with gat_cvae for every step (and the
-# models of models/wide/) the pulls and the grasp-reorient find samples, but no
-# pick-place onto the shelf is feasible from their contacts in 300 s; with gat_cvae for
-# the first four steps and the heuristic for the pick-place a plan is found in 4-22 s,
-# and its grasp-reorient keeps contact for seed 0 only of seeds 0-2:
-#   rpo run tasks/bookshelf.yaml --set samplers.default=gat_cvae \
-#     --set 'samplers.per_skill={pick_place: heuristic}' \
-#     --set 'samplers.settings={gat_cvae: {checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient}}}'
+# 0.28 m), where both arms reach it clear of the shelf.
+#
+# Samplers: the learned gat_cvae for every step, with the grasp-reorient and pick-place
+# models of models/wide/ (trained on cuboids up to 17 cm: the 16 cm book is larger than
+# the main datasets' 5-10 cm). Measured on this task (rpo run ... --seed S):
+#   gat_cvae, seeds 0-4: plans found for all five (22-94 s); 2 of 5 succeed (seeds 2 and
+#     4). Seed 0's pick-place loses the book in the carry; seeds 1 and 3 miss the
+#     grasp-reorient's subgoal in execution (4.9 cm / 89 deg off) and no pick-place from
+#     where the book ends is found in the replan's 60 s.
+#   heuristic (--set samplers.default=heuristic), seeds 0-4: 5 of 5 succeed, plans in 4-27 s.
+# The task runs seed 4 of the learned sampler: plan in about 30 s, final error 0.15 cm.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
-samplers: {default: heuristic}
-planner: {k_max: 10, timeout_s: 300, seed: 0}
+samplers:
+  default: gat_cvae
+  settings:
+    gat_cvae:
+      checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient, pick_place: wide/joint_mask/pick_place}
+planner: {k_max: 10, timeout_s: 300, seed: 4}

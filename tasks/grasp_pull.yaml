@@ -5,6 +5,10 @@
 # which neither palm could reach while reorienting.
 #
 #   rpo run tasks/grasp_pull.yaml
+#
+# Samplers: the heuristic. The learned gat_cvae (with the models of models/wide/) plans
+# in 5 s and its grasp-reorient executes within 0.2 cm, but the final pull, which must
+# also turn the box by 34 deg, slides it without turning it (3.1 cm / 36 deg off).
 name: grasp_pull
 backend: pybullet
 surfaces:

@@ -7,6 +7,11 @@
 # planner from the goal; only its contacts are sampled.
 #
 #   rpo run tasks/pull_grasp.yaml
+#
+# Samplers: the heuristic. The learned gat_cvae (with the models of models/wide/) finds no
+# plan in 150 s: its pull subgoals spread about half as wide as its training data's
+# (3 cm against 6 cm per axis), so few pulls bring the box into the reorient region
+# (24,368 precondition rejections).
 name: pull_grasp
 backend: pybullet
 surfaces:
