@@ -38,7 +38,8 @@ skeleton:
 #     4). Seed 0's pick-place loses the book in the carry; seeds 1 and 3 miss the
 #     grasp-reorient's subgoal in execution (4.9 cm / 89 deg off) and no pick-place from
 #     where the book ends is found in the replan's 60 s.
-#   heuristic (--set samplers.default=heuristic), seeds 0-4: 5 of 5 succeed, plans in 4-27 s.
+#   heuristic (--set samplers.default=heuristic), seeds 0-4: 4 of 5 succeed, plans in 2-27 s
+#     (seed 4's second pull misses its subgoal by 4.3 cm and the replan finds nothing).
 # The task runs seed 4 of the learned sampler: plan in about 30 s, final error 0.15 cm.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
