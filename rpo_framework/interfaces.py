@@ -74,7 +74,7 @@ class CloudState:
     ``points`` is the dense segmented cloud, ``points_ds`` its fixed-size downsampled
     version (N = 100 for learned models), ``T_from_root`` the accumulated transform from
     the observed cloud, so that ``points == transform(T_from_root, root.points)``.
-    Samplers may cache per-object work keyed by ``root_id`` and move it with
+    Samplers may cache per-object work keyed by :meth:`root_key` and move it with
     ``T_from_root`` instead of recomputing it.
     """
 
@@ -83,6 +83,16 @@ class CloudState:
     T_from_root: np.ndarray
     root_id: int = 0
     surface: str | None = None  # surface the object is believed to rest on
+
+    def root_key(self) -> tuple:
+        """Identifies the observed (root) cloud this node's cloud was moved from: ``root_id``,
+        the point count and three of the root cloud's points (two observations that share an
+        id and a size still differ)."""
+        from .geometry import invert, transform_points
+
+        P = self.points
+        probe = transform_points(invert(self.T_from_root), P[[0, len(P) // 2, -1]]) if len(P) else np.zeros((0, 3))
+        return (self.root_id, len(P), tuple(np.round(probe.ravel(), 6)))
 
     def transformed(self, T: np.ndarray, surface: str | None = None) -> "CloudState":
         from .geometry import transform_points

@@ -237,8 +237,7 @@ class _CloudTrees:
         """The tree over the root-frame points and the node-to-root transform."""
         T_inv = invert(cloud.T_from_root)
         P = cloud.points
-        probe = transform_points(T_inv, P[[0, len(P) // 2, -1]])
-        key = (cloud.root_id, len(P), tuple(np.round(probe.ravel(), 6)))
+        key = cloud.root_key()
         hit = self._trees.get(key)
         if hit is None:
             hit = cKDTree(transform_points(T_inv, P))

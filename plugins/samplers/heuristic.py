@@ -96,17 +96,19 @@ class HeuristicSampler(Sampler):
         if unknown:
             raise RpoError(f"heuristic sampler: unknown settings {sorted(unknown)}; known: {sorted(_SETTINGS)}")
         super().__init__(**{**_SETTINGS, **settings})
-        self._models: dict[tuple[int, int], ObjectSurface] = {}
+        self._models: dict[tuple, ObjectSurface] = {}
 
     # ---------------------------------------------------------------------- per-object model
 
     def _model(self, cloud: CloudState) -> ObjectSurface:
         root_pts = transform_points(invert(cloud.T_from_root), cloud.points)
-        key = (cloud.root_id, len(cloud.points))
+        key = cloud.root_key()
         m = self._models.get(key)
         if m is None:
             m = object_surface(root_pts, self.settings["plane_fit_min"])
             self._models[key] = m
+            while len(self._models) > 8:  # one per observed object: keep the latest few
+                self._models.pop(next(iter(self._models)))
         return m
 
     # ---------------------------------------------------------------------------- sampling

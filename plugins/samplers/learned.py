@@ -179,7 +179,7 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: checkpoints must be a folder or a mapping skill -> path")
         super().__init__(**merged)
         self._models: dict[str, tuple[Any, dict[str, Any]]] = {}
-        self._surfaces: dict[tuple[int, int], Any] = {}
+        self._surfaces: dict[tuple, Any] = {}
 
     # ------------------------------------------------------------------------- models
 
@@ -306,7 +306,7 @@ class _CVAESampler(Sampler):
 
     def _surface(self, cloud: CloudState):
         """The object's surface model in its root frame (cached per observed object)."""
-        key = (cloud.root_id, len(cloud.points))
+        key = cloud.root_key()
         surf = self._surfaces.get(key)
         if surf is None:
             surf = object_surface(transform_points(invert(cloud.T_from_root), cloud.points))
