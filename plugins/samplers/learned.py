@@ -326,16 +326,18 @@ class _CVAESampler(Sampler):
         origin = transform_points(invert(T_root), flat[:, :3, 3])  # root frame
         y = flat[:, :3, 1]
         # the line through each contact along its normal, as contact refinement searches it
-        t = np.arange(-_ALIGN_SEARCH, _ALIGN_SEARCH + 1e-9, 0.002)
+        max_d = float(s["align_max_distance"])
+        t = np.arange(-_ALIGN_SEARCH, _ALIGN_SEARCH + 1e-9, min(0.002, max_d))
         line = origin[:, None, :] - t[None, :, None] * (y @ R_inv.T)[:, None, :]
-        dist, idx = surf.nearest(line.reshape(-1, 3))
+        dist, idx = surf.nearest(line.reshape(-1, 3), max_distance=max_d)
         dist, idx = dist.reshape(len(flat), -1), idx.reshape(len(flat), -1)
         best = np.argmin(dist, axis=1)
         rows = np.arange(len(flat))
-        n = surf.normals[idx[rows, best]] @ T_root[:3, :3].T  # outward normals, node frame
+        found = np.isfinite(dist[rows, best])
+        n = np.zeros_like(y)
+        n[found] = surf.normals[idx[rows, best][found]] @ T_root[:3, :3].T  # outward normals, node frame
         cos = np.einsum("ij,ij->i", y, n)
-        ok = (dist[rows, best] <= float(s["align_max_distance"])) & \
-            (cos >= np.cos(np.radians(float(s["align_max_deg"]))))
+        ok = found & (cos >= np.cos(np.radians(float(s["align_max_deg"]))))
         for i in np.flatnonzero(ok):
             flat[i, :3, :3] = rotation_between(y[i], n[i]) @ flat[i, :3, :3]
         return flat.reshape(T_pc.shape)

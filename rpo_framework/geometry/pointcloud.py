@@ -207,11 +207,12 @@ class ObjectSurface:
     on_face: np.ndarray  # (N,) bool
     _tree: cKDTree | None = None
 
-    def nearest(self, query) -> tuple[np.ndarray, np.ndarray]:
-        """Distances (M,) and indices (M,) of the surface points nearest ``query`` (M, 3)."""
+    def nearest(self, query, max_distance: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (M,) and indices (M,) of the surface points nearest ``query`` (M, 3);
+        beyond ``max_distance`` the distance is ``inf`` and the index ``len(points)``."""
         if self._tree is None:
             self._tree = cKDTree(self.points)
-        return self._tree.query(np.asarray(query, float).reshape(-1, 3))
+        return self._tree.query(np.asarray(query, float).reshape(-1, 3), distance_upper_bound=max_distance)
 
 
 def object_surface(P, plane_fit_min: float = 0.85) -> ObjectSurface:
