@@ -5,6 +5,10 @@
 # and the right palm pulls it to the goal.
 #
 #   rpo run tasks/pull_grasp_pull.yaml
+#
+# Samplers: the heuristic. The learned gat_cvae (with the models of models/wide/) finds no
+# plan in 120 s: as in pull_grasp, few of its pulls bring the box into the reorient region
+# (21,089 precondition rejections).
 name: pull_grasp_pull
 backend: pybullet
 surfaces:
