@@ -111,7 +111,7 @@ class Session:
         is off the planned cloud by more than ``replan_cm`` / ``replan_deg`` (registered
         with ICP), the rest of the skeleton is planned anew from what is seen; when no new
         plan is found within ``replan_timeout_s`` the old one goes on. A step that misses
-        its subgoal (``SkillResult.ok`` false) ends the execution, unless replanning is on
+        its subgoal (``ExecutionResult.ok`` false) ends the execution, unless replanning is on
         and allowed again: the next step then plans anew from where the object is, and
         the execution ends only when that finds no plan."""
         outcomes: list[StepOutcome] = []
@@ -145,8 +145,6 @@ class Session:
                         step = steps[0]
                     elif missed:  # the last step missed and nothing reaches the goal from here
                         break
-            elif missed:
-                break
             spec = self.steps[offset + i]
             res = spec.skill.execute(step.params, step.cloud_before, self.backend, step.feasibility)
             out = StepOutcome(step=offset + i, skill=step.skill, result=res, image=self.backend.render())

@@ -101,11 +101,10 @@ class HeuristicSampler(Sampler):
     # ---------------------------------------------------------------------- per-object model
 
     def _model(self, cloud: CloudState) -> ObjectSurface:
-        root_pts = transform_points(invert(cloud.T_from_root), cloud.points)
         key = cloud.root_key()
         m = self._models.get(key)
         if m is None:
-            m = object_surface(root_pts, self.settings["plane_fit_min"])
+            m = object_surface(transform_points(invert(cloud.T_from_root), cloud.points), self.settings["plane_fit_min"])
             self._models[key] = m
             while len(self._models) > 8:  # one per observed object: keep the latest few
                 self._models.pop(next(iter(self._models)))
