@@ -65,7 +65,10 @@ Settings (all optional):
     (``false``) for the paper's sampler as it is.
 ``latent_scale`` (``1.0``)
     Latents are drawn from ``N(0, s^2 I)`` with ``s = latent_scale``: the paper's prior at
-    1; above 1 the proposals spread wider (a sampling temperature).
+    1; above 1 the proposals spread wider (a sampling temperature). One number for every
+    skill, or a mapping ``{skill: s}`` (skills it does not name get 1), e.g.
+    ``{pull_right: 2}``: the trained pull models' subgoals spread about half as wide as
+    their data's at 1.
 ``torch_threads`` (``1``)
     Intra-op threads for the forward pass (restored afterwards); ``None`` keeps torch's
     setting. One thread is somewhat slower on an idle machine (about 20 instead of 15 ms
@@ -159,12 +162,15 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: mask_threshold must be in (0, 1)")
         if int(merged["min_mask_points"]) < 3:
             raise RpoError(f"{self.name} sampler: min_mask_points must be at least 3")
-        try:
-            scale = float(merged["latent_scale"])
-        except (TypeError, ValueError):
-            scale = float("nan")
-        if not 0.0 < scale <= 10.0:
-            raise RpoError(f"{self.name} sampler: latent_scale must be a number in (0, 10], got {merged['latent_scale']!r}")
+        scales = merged["latent_scale"]
+        for scale in (scales.values() if isinstance(scales, dict) else [scales]):
+            try:
+                scale = float(scale)
+            except (TypeError, ValueError):
+                scale = float("nan")
+            if not 0.0 < scale <= 10.0:
+                raise RpoError(f"{self.name} sampler: latent_scale must be a number in (0, 10] or a mapping "
+                               f"skill -> such a number, got {merged['latent_scale']!r}")
         if not isinstance(merged["align_contacts"], bool):
             raise RpoError(f"{self.name} sampler: align_contacts must be true or false")
         if not 0.0 < float(merged["align_max_deg"]) <= 180.0 or not float(merged["align_max_distance"]) > 0.0:
@@ -195,6 +201,12 @@ class _CVAESampler(Sampler):
                 return path
             return default_run_dir(variant, skill, default_models_dir())
         return default_run_dir(variant, skill, Path(ck).expanduser() if ck is not None else None)
+
+    def latent_scale(self, skill: str) -> float:
+        """The prior's scale for ``skill`` (``latent_scale``: one number, or a mapping
+        skill -> number where skills not named get 1)."""
+        scales = self.settings["latent_scale"]
+        return float(scales.get(skill, 1.0) if isinstance(scales, dict) else scales)
 
     def _model(self, skill: Skill):
         cached = self._models.get(skill.name)
@@ -241,7 +253,7 @@ class _CVAESampler(Sampler):
         fixed = context.fixed_subgoal
         m = n * max(1, int(self.settings["fixed_subgoal_oversample"])) if fixed is not None else n
         try:
-            scale = float(self.settings["latent_scale"])
+            scale = self.latent_scale(skill.name)
             latents = m if scale == 1.0 else scale * torch.randn(m, model.latent_channels, generator=generator)
             out = {k: v.numpy().astype(float) for k, v in model.sample(x_bar, latents, generator).items()}
         finally:

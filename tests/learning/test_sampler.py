@@ -205,8 +205,15 @@ def test_latent_scale_and_fixed_subgoal_oversampling(trained_models):
         props = GATCVAESampler(checkpoints=trained_models, latent_scale=scale).sample(cloud, PULL, context(), 40)
         spread[scale] = np.std([p.T_o[:2, 3] for p in props], axis=0).sum()
     assert spread[4.0] > spread[1.0]
+    # per skill: a mapping names the skills it widens, the others keep the paper's prior
+    per_skill = GATCVAESampler(checkpoints=trained_models, latent_scale={PULL.name: 4.0})
+    assert per_skill.latent_scale(PULL.name) == 4.0 and per_skill.latent_scale("grasp_reorient") == 1.0
+    props = per_skill.sample(cloud, PULL, context(), 40)
+    assert np.std([p.T_o[:2, 3] for p in props], axis=0).sum() == pytest.approx(spread[4.0])
     with pytest.raises(RpoError, match="latent_scale"):
         GATCVAESampler(latent_scale=0)
+    with pytest.raises(RpoError, match="latent_scale"):
+        GATCVAESampler(latent_scale={"pull_right": "wide"})
     with pytest.raises(RpoError, match="fixed_subgoal_oversample"):
         GATCVAESampler(fixed_subgoal_oversample=0)
 
