@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-VARIANTS = [("gat_cvae", "joint_mask"), ("gat_cvae", "indep_mask"), ("gat_cvae", "joint_trans"),
-            ("pointnet_cvae", "pointnet")]
+VARIANTS = [("gat_cvae", "joint_mask", {}), ("gat_cvae", "joint_mask", {"icp_accept": 0.02}),
+            ("gat_cvae", "indep_mask", {}), ("gat_cvae", "joint_trans", {}), ("pointnet_cvae", "pointnet", {})]
 
 
 def main(argv=None) -> int:
@@ -69,13 +69,15 @@ def main(argv=None) -> int:
     import os
 
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (other processes slow these numbers)")
-    print(f"{'skill':<16}{'sampler':<15}{'variant':<19}{'median ms':>10}{'p90 ms':>9}   weights")
+    print(f"{'skill':<16}{'sampler':<15}{'variant':<38}{'median ms':>10}{'p90 ms':>9}   weights")
     untrained = False
     for skill_name in skills:
         skill = reg.create("skill", skill_name)
         p = problems(skill_name, 1, 1, a.seed)[0]
         with skill_scene(single_skill_task(skill_name, p.size, p.start), seed=p.backend_seed, registry=reg) as scene:
-            for sampler_name, variant in VARIANTS:
+            for sampler_name, variant, extra in VARIANTS:
+                if extra and (getattr(skill, "subgoal_space", "SE3") != "SE3" or variant == "joint_trans"):
+                    continue  # the extra settings are ICP settings: only mask subgoals use them
                 run = default_run_dir(variant, skill_name, models_dir)
                 if (run / "best.json").is_file():
                     where, source = models_dir, f"trained ({run})"
@@ -86,7 +88,7 @@ def main(argv=None) -> int:
                                     arms=list(skill.arms), n_points=len(scene.cloud.points_ds))
                     where, source, untrained = Path(tmp.name), "untrained (fresh initialisation)", True
                 sampler = reg.create("sampler", sampler_name, variant=variant, checkpoints=str(where),
-                                     torch_threads=a.threads)
+                                     torch_threads=a.threads, **extra)
                 rng = np.random.default_rng(a.seed)
                 times = []
                 for k in range(a.warmup + a.calls):
@@ -101,7 +103,8 @@ def main(argv=None) -> int:
                 med = statistics.median(times)
                 p90 = float(np.percentile(times, 90))
                 icp = " + ICP" if getattr(skill, "subgoal_space", "SE3") == "SE3" and variant != "joint_trans" else ""
-                print(f"{skill_name:<16}{sampler_name:<15}{variant + icp:<19}{med:>10.1f}{p90:>9.1f}   {source}",
+                icp += "".join(f" ({k} {v})" for k, v in extra.items())
+                print(f"{skill_name:<16}{sampler_name:<15}{variant + icp:<38}{med:>10.1f}{p90:>9.1f}   {source}",
                       flush=True)
     if untrained:
         print("untrained models were timed where no trained one exists: the forward pass does not depend on the "

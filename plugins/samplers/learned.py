@@ -52,6 +52,16 @@ Settings (all optional):
     than ``min_mask_points`` do, the most probable ones are used.
 ``contact`` (``random``), ``icp_inits`` (``[pitch, predicted, mask_normal]``),
 ``icp_max_distance`` (0.02 m), ``icp_crop_radius`` (0.15 m).
+``icp_accept`` (0.0)
+    The initial rotations are tried in the order of their score before ICP (the score
+    the result is kept by: the fraction of the cloud under the surface plus ten times the
+    masked points' mean distance from it, in metres); the first whose registered score is
+    at most ``icp_accept`` is kept without trying the others. At 0 every initial rotation is
+    registered and the best kept. ``0.02`` (a 2 mm mean gap, nothing under the surface)
+    registers 1.8 instead of 3 starts per proposal on average: about 4 ms less per batch
+    of 15 (``benchmarks/sampler.py``), the same single-step grasp-reorient success within
+    one trial (56 against 57 of 114), but a different subgoal for about a quarter of the
+    proposals (another start that fits as well).
 ``align_contacts`` (``true``), ``align_max_deg`` (45), ``align_max_distance`` (0.01 m)
     Each predicted palm is turned, by the smallest rotation, so that its pad lies flat on
     the cloud's surface: its normal becomes the outward normal of the face point its normal
@@ -106,6 +116,7 @@ _SETTINGS: dict[str, Any] = {
     "icp_inits": list(_ICP_INITS),
     "icp_max_distance": 0.02,
     "icp_crop_radius": 0.15,
+    "icp_accept": 0.0,
     "torch_threads": 1,
     "latent_scale": 1.0,
     "fixed_subgoal_oversample": 8,
@@ -115,6 +126,10 @@ _SETTINGS: dict[str, Any] = {
 }
 #: How far along a predicted palm's normal (either side) the face it aligns to is searched.
 _ALIGN_SEARCH = 0.03
+#: The paper's initial rotation: a forward pi/2 pitch about the world y axis.
+_PITCH = rotation_about([0.0, 1.0, 0.0], np.pi / 2)
+#: How far (m) ICP may move the masked points from their start, for cropping the surface.
+_ICP_CROP_MARGIN = 0.03
 #: Points more than this far below the surface count as penetrating it (ICP scoring).
 _PENETRATION_TOL = 0.005
 
@@ -160,6 +175,12 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: icp_inits must be a non-empty list of {list(_ICP_INITS)}")
         if not 0.0 < float(merged["mask_threshold"]) < 1.0:
             raise RpoError(f"{self.name} sampler: mask_threshold must be in (0, 1)")
+        try:
+            accept = float(merged["icp_accept"])
+        except (TypeError, ValueError):
+            accept = float("nan")
+        if not accept >= 0.0:
+            raise RpoError(f"{self.name} sampler: icp_accept must be a number >= 0, got {merged['icp_accept']!r}")
         if int(merged["min_mask_points"]) < 3:
             raise RpoError(f"{self.name} sampler: min_mask_points must be at least 3")
         scales = merged["latent_scale"]
@@ -372,21 +393,22 @@ class _CVAESampler(Sampler):
         return transform_points(T_o, points)[:, 2] - top < MASK_THRESHOLD
 
     def _cropper(self, target: np.ndarray | None, xys: np.ndarray | None = None):
-        """``crop(xy)``: the points of the surface cloud ``target`` within
-        ``icp_crop_radius`` of ``xy`` (the whole cloud when fewer than 10 are), or ``None``
+        """``crop(xy, radius)``: the points of the surface cloud ``target`` within ``radius``
+        (at most ``icp_crop_radius``) of ``xy`` (the whole cloud when fewer than 10 are), or ``None``
         without a usable cloud. Given all the ``xys`` (K, 2) it will be asked for, the cloud
         is first cut to their bounding box (one pass over the cloud per batch)."""
         if target is None or len(target) < 10:
-            return lambda xy: None
+            return lambda xy, radius=None: None
         r = float(self.settings["icp_crop_radius"])
         sub = target
         if xys is not None and len(xys):
             lo, hi = np.min(xys, axis=0) - r, np.max(xys, axis=0) + r
             sub = target[np.all((target[:, :2] >= lo) & (target[:, :2] <= hi), axis=1)]
 
-        def crop(xy: np.ndarray) -> np.ndarray:
+        def crop(xy: np.ndarray, radius: float = r) -> np.ndarray:
+            radius = min(radius, r)
             d = sub[:, :2] - xy
-            near = sub[np.einsum("ij,ij->i", d, d) < r * r]
+            near = sub[np.einsum("ij,ij->i", d, d) < radius * radius]
             return near if len(near) >= 10 else target
 
         return crop
@@ -409,14 +431,29 @@ class _CVAESampler(Sampler):
             mask[np.argsort(prob)[-int(s["min_mask_points"]):]] = True
         src = points[mask]
         xy = (pred[:3, :3] @ c + pred[:3, 3])[:2]  # predicted planar position of the centroid
-        local = crop(xy)
+        # surface points further than this from the predicted position can never lie within
+        # icp_max_distance of a masked point (its distance from the centroid, plus a margin for
+        # how far ICP moves it), so they are left out
+        reach = float(np.max(np.linalg.norm(src - c, axis=1))) + float(s["icp_max_distance"]) + _ICP_CROP_MARGIN
+        local = crop(xy, reach)
         local_o3d = as_registration_target(local) if local is not None else None  # once for every init
 
-        best = None
+        def score(T):  # 10 % of the points under the surface ~ 1 cm between the mask and the surface
+            z = points @ T[2, :3] + T[2, 3]  # heights after T
+            penetration = float(np.mean(z < top - _PENETRATION_TOL))
+            mask_error = float(np.mean(np.abs(z[mask] - top)))
+            return penetration + 10.0 * mask_error, penetration, mask_error
+
+        accept = float(s["icp_accept"])
+        starts = []
         for name in s["icp_inits"]:
             R0 = self._initial_rotation(name, pred, src, c)
             moved = (src - c) @ R0.T
             T0 = _translation([xy[0], xy[1], top - moved[:, 2].mean()]) @ make_transform(R0) @ _translation(-c)
+            starts.append((score(T0)[0] if accept > 0 else 0.0, name, T0))
+        starts.sort(key=lambda st: st[0])  # the most promising start first (stable: in order at 0)
+        best = None
+        for _, name, T0 in starts:
             if local is not None:
                 reg = icp(src, local_o3d, init=T0, max_correspondence_distance=s["icp_max_distance"])
                 T, fitness, rmse = reg.transform, reg.fitness, reg.inlier_rmse
@@ -425,19 +462,18 @@ class _CVAESampler(Sampler):
             T = T.copy()
             new_c = T[:3, :3] @ c + T[:3, 3]
             T[:2, 3] += xy - new_c[:2]  # keep the predicted planar translation
-            z = transform_points(T, points)[:, 2]
-            penetration = float(np.mean(z < top - _PENETRATION_TOL))
-            mask_error = float(np.mean(np.abs(transform_points(T, src)[:, 2] - top)))
-            score = penetration + 10.0 * mask_error  # 10 % of the points under the surface ~ 1 cm off it
-            if best is None or score < best[0]:
-                best = (score, T, {"icp_init": name, "icp_fitness": fitness, "icp_rmse": rmse,
-                                   "penetration": penetration, "mask_error": mask_error})
+            sc, penetration, mask_error = score(T)
+            if best is None or sc < best[0]:
+                best = (sc, T, {"icp_init": name, "icp_fitness": fitness, "icp_rmse": rmse,
+                                "penetration": penetration, "mask_error": mask_error})
+            if best[0] <= accept:
+                break
         return best[1], mask, best[2]
 
     @staticmethod
     def _initial_rotation(name: str, pred: np.ndarray, src: np.ndarray, c: np.ndarray) -> np.ndarray:
         if name == "pitch":
-            return rotation_about([0.0, 1.0, 0.0], np.pi / 2)
+            return _PITCH
         if name == "predicted":
             return pred[:3, :3]
         # mask_normal: turn the masked points' plane normal (pointing out of the object) down

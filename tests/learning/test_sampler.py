@@ -162,6 +162,29 @@ def test_wrong_model_for_the_skill_is_refused(trained_models):
         sampler.sample(cloud, FakeSkill("pull_left", ("left",), "SE2"), context(), 1)
 
 
+def test_icp_accept_keeps_the_first_good_registration(monkeypatch):
+    import rpo_plugins.samplers.learned as learned
+
+    calls = []
+    real_icp = learned.icp
+    monkeypatch.setattr(learned, "icp", lambda *a, **k: calls.append(1) or real_icp(*a, **k))
+    s, _ = observed(seed=501)
+    pts, c = s.points_ds, s.points_ds.mean(0)
+    results = {}
+    for accept in (0.0, 0.02, 10.0):
+        calls.clear()
+        T, _, info = GATCVAESampler(icp_accept=accept)._register_mask(pts, c, s.T_o, s.mask.astype(float),
+                                                                      context(), "table")
+        results[accept] = (len(calls), info["icp_init"], pose_error(T, s.T_o))
+    assert results[0.0][0] == 3  # every start registered, the best kept
+    assert results[10.0][0] == 1  # anything is good enough: only the most promising start
+    assert 1 <= results[0.02][0] <= 3
+    for n, init, (cm, deg) in results.values():  # the true mask lands the object where it was sent
+        assert cm < 0.5 and deg < 4.0, (n, init, cm, deg)
+    with pytest.raises(RpoError, match="icp_accept"):
+        GATCVAESampler(icp_accept=-1)
+
+
 def test_settings_are_validated():
     with pytest.raises(RpoError, match="unknown settings"):
         GATCVAESampler(variants="joint_mask")
