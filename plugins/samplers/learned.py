@@ -73,6 +73,17 @@ Settings (all optional):
     are off by several degrees (median 6 deg on pick-place data, up to 30 deg on objects
     larger than its data's), and a tilted flat palm touches a face with an edge: turn it off
     (``false``) for the paper's sampler as it is.
+``settle_subgoals`` (``true``), ``settle_max_deg`` (15)
+    A registered grasp-reorient / pick-place subgoal is turned, by the smallest rotation
+    about the moved centroid, so that the face of the object's surface model it puts most
+    nearly face-down lies exactly flat on the surface, and lowered or raised onto it, when
+    that turn is at most ``settle_max_deg``; the planar position stays. ICP of a predicted
+    mask leaves the object a few degrees off flat (the mask holds points of neighbouring
+    faces), so the planned cloud after the step is tilted where the real object settles flat;
+    the next step's contacts, planned on that cloud, then meet the real faces tilted (on
+    ``tasks/grasp_pull.yaml`` the final pull slipped in 3 of 6 planner seeds without this and
+    in none with it). ``false`` is the paper's sampler as it is. The result is in
+    ``info["settled_deg"]``.
 ``latent_scale`` (``1.0``)
     Latents are drawn from ``N(0, s^2 I)`` with ``s = latent_scale``: the paper's prior at
     1; above 1 the proposals spread wider (a sampling temperature). One number for every
@@ -117,6 +128,8 @@ _SETTINGS: dict[str, Any] = {
     "icp_max_distance": 0.02,
     "icp_crop_radius": 0.15,
     "icp_accept": 0.0,
+    "settle_subgoals": True,
+    "settle_max_deg": 15.0,
     "torch_threads": 1,
     "latent_scale": 1.0,
     "fixed_subgoal_oversample": 8,
@@ -181,6 +194,10 @@ class _CVAESampler(Sampler):
             accept = float("nan")
         if not accept >= 0.0:
             raise RpoError(f"{self.name} sampler: icp_accept must be a number >= 0, got {merged['icp_accept']!r}")
+        if not isinstance(merged["settle_subgoals"], bool):
+            raise RpoError(f"{self.name} sampler: settle_subgoals must be true or false")
+        if not 0.0 < float(merged["settle_max_deg"]) <= 90.0:
+            raise RpoError(f"{self.name} sampler: settle_max_deg must be in (0, 90]")
         if int(merged["min_mask_points"]) < 3:
             raise RpoError(f"{self.name} sampler: min_mask_points must be at least 3")
         scales = merged["latent_scale"]
@@ -326,6 +343,9 @@ class _CVAESampler(Sampler):
                     xys = (np.einsum("nij,j->ni", preds[:, :3, :3], c) + preds[:, :3, 3])[:, :2]
                     crop = self._cropper(context.surface_points.get(surface) if surface is not None else None, xys)
                 T_o, mask, reg = self._register_mask(points, c, preds[i], mask_prob[i], context, surface, crop)
+                if self.settings["settle_subgoals"]:
+                    T_o, reg["settled_deg"] = self._settle(T_o, cloud, self._surface_height(
+                        context, surface, context.surface_points.get(surface) if surface is not None else None))
                 info.update(reg)
             else:
                 T_o = subgoal_from_centred(out["T_o"][i], c)
@@ -469,6 +489,29 @@ class _CVAESampler(Sampler):
             if best[0] <= accept:
                 break
         return best[1], mask, best[2]
+
+    def _settle(self, T: np.ndarray, cloud: CloudState, top: float | None) -> tuple[np.ndarray, float]:
+        """``T`` turned, by the smallest rotation about the moved centroid, so that the face of
+        the object's surface model (:func:`~rpo_framework.geometry.object_surface`) it puts
+        nearest face-down lies flat on the surface at height ``top``, when that takes at most
+        ``settle_max_deg``; and the angle turned (0 when left as it is)."""
+        if top is None or cloud.points is None or len(cloud.points) < 10:
+            return T, 0.0
+        surf = self._surface(cloud)
+        if not surf.planes:
+            return T, 0.0
+        A = T @ np.asarray(cloud.T_from_root, float)  # root frame -> after the subgoal
+        normals = np.array([pl.normal for pl in surf.planes]) @ A[:3, :3].T
+        k = int(np.argmin(normals[:, 2]))  # the face turned most nearly down
+        down = np.array([0.0, 0.0, -1.0])
+        angle = float(np.degrees(np.arccos(np.clip(normals[k] @ down, -1.0, 1.0))))
+        if angle > float(self.settings["settle_max_deg"]):
+            return T, 0.0
+        c = transform_points(A, surf.points).mean(axis=0)
+        T = _translation(c) @ make_transform(rotation_between(normals[k], down)) @ _translation(-c) @ T
+        face = transform_points(T @ np.asarray(cloud.T_from_root, float), surf.points[surf.planes[k].indices])
+        T = _translation([0.0, 0.0, top - float(face[:, 2].mean())]) @ T
+        return T, angle
 
     @staticmethod
     def _initial_rotation(name: str, pred: np.ndarray, src: np.ndarray, c: np.ndarray) -> np.ndarray:

@@ -185,6 +185,43 @@ def test_icp_accept_keeps_the_first_good_registration(monkeypatch):
         GATCVAESampler(icp_accept=-1)
 
 
+def test_settled_subgoals_put_a_face_flat_on_the_surface(trained_models):
+    s, cloud = observed()
+    # no surface cloud and the predicted rotation as the only start: subgoals a few degrees off flat
+    ctx = lambda: context(3, surface_points={})  # noqa: E731 - the same draws for both samplers
+    kw = dict(checkpoints=trained_models, icp_inits=["predicted"])
+    raw = GATCVAESampler(settle_subgoals=False, **kw).sample(cloud, GRASP, ctx(), 8)
+    sampler = GATCVAESampler(settle_subgoals=True, **kw)
+    settled = sampler.sample(cloud, GRASP, ctx(), 8)
+    surf = sampler._surface(cloud)  # the faces it settled onto (root frame = world frame here)
+    faces = surf.planes
+
+    def most_down(T):  # the face turned most nearly down: its angle from straight down, its height
+        k = int(np.argmin([(T[:3, :3] @ f.normal)[2] for f in faces]))
+        n = T[:3, :3] @ faces[k].normal
+        height = transform_points(T, surf.points[faces[k].indices])[:, 2].mean()
+        return np.degrees(np.arccos(np.clip(-n[2], -1, 1))), height
+
+    turned = 0
+    for a, b in zip(raw, settled):
+        deg_raw, _ = most_down(a.T_o)
+        deg, height = most_down(b.T_o)
+        if deg_raw <= 15.0:  # within settle_max_deg: that face now lies flat on the table
+            assert deg < 1e-4 and height == pytest.approx(TABLE_Z, abs=1e-6)
+            assert b.info["settled_deg"] == pytest.approx(deg_raw, abs=1e-6)
+            # the centroid stays where ICP and the predicted planar translation put it
+            c = s.points.mean(0)
+            np.testing.assert_allclose((b.T_o[:3, :3] @ c + b.T_o[:3, 3])[:2], (a.T_o[:3, :3] @ c + a.T_o[:3, 3])[:2],
+                                       atol=2e-3)
+            turned += deg_raw > 0.1
+        else:
+            np.testing.assert_allclose(b.T_o, a.T_o)
+    assert turned > 0  # some registrations were off flat and got turned
+    check_valid(settled, s.points, ["left", "right"])
+    with pytest.raises(RpoError, match="settle_max_deg"):
+        GATCVAESampler(settle_max_deg=0)
+
+
 def test_settings_are_validated():
     with pytest.raises(RpoError, match="unknown settings"):
         GATCVAESampler(variants="joint_mask")
