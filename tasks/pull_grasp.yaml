@@ -9,12 +9,12 @@
 #   rpo run tasks/pull_grasp.yaml
 #
 # Samplers: the learned gat_cvae for both steps, with the grasp-reorient model of
-# models/wide/ and the pull's latents drawn from N(0, 2² I): at the paper's N(0, I) the
+# models/wide/ and the pull's latents drawn from N(0, 3² I): at the paper's N(0, I) the
 # trained pull model's subgoals spread about half as wide as its data's (3 cm against 6 cm
 # per axis), and few pulls reach the reorient region (seed 0: no plan in 150 s, 32,315
-# precondition rejections). Measured on this task (rpo run ... --seed S):
-#   gat_cvae, seeds 0-4: 5 of 5 succeed, plans in 9-28 s (two runs at a time), final
-#     errors 0.06-0.26 cm;
+# precondition rejections). Measured on this task (rpo run ... --seed S, two at a time):
+#   gat_cvae, seeds 0-4: 5 of 5 succeed, plans in 3-11 s, final errors 0.07-0.2 cm
+#     (with N(0, 2² I): also 5 of 5, plans in 9-28 s);
 #   heuristic (--set samplers.default=heuristic), seeds 0-4: 5 of 5, plans in 1-4 s.
 # The goal pitches the box (rpy 0, 90, 0). Until this version it rolled it sideways
 # (rpy 90, 0, 0), which needs the palms on the near and far faces: the learned
@@ -35,5 +35,5 @@ samplers:
   settings:
     gat_cvae:
       checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient}
-      latent_scale: {pull_right: 2}
+      latent_scale: {pull_right: 3}
 planner: {k_max: 10, timeout_s: 300, seed: 0}

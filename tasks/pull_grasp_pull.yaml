@@ -6,16 +6,16 @@
 #
 #   rpo run tasks/pull_grasp_pull.yaml
 #
-# Samplers: the heuristic. The learned gat_cvae (models of models/wide/) finds no plan in 150 s:
-#   - as it is: few of its pulls bring the box into the reorient region (21,089
-#     precondition rejections in 120 s);
-#   - with the pulls widened (latent_scale: {pull_right: 2}, as in pull_grasp) and the goal
-#     pitched instead of rolled (rpy 0, 90, 0): still 23,246 of 23,530 grasp-reorient
-#     samples on pulled boxes outside the region;
-#   - with the start also moved 3 cm in (xy 0.44, -0.19): 6 grasp-reorients out of 8,430,
-#     and none of the final pulls from them feasible.
-# The learned pull's subgoals cannot go further than its data's (the oracle's moves of up
-# to 12 cm); this start needs about 10 cm towards the centre and a turn.
+# Samplers: the learned gat_cvae for every step, as in pull_grasp: the grasp-reorient
+# model of models/wide/ and the pulls' latents drawn from N(0, 3² I). Measured on this
+# task (rpo run ... --seed S, two at a time):
+#   gat_cvae, seeds 0-4: 5 of 5 succeed, plans in 9-89 s, final errors 0.02-0.2 cm (seed 4
+#     after one replan: its grasp-reorient ended 30 deg off);
+#   heuristic (--set samplers.default=heuristic), seeds 0-4: 5 of 5, plans in 1-24 s.
+# At N(0, 2² I) the learned sampler found no plan in 150 s (seed 0), nor at N(0, I):
+# few pulls reach the reorient region (21,089 precondition rejections in 120 s). The
+# goal pitches the box (rpy 0, 90, 0); until this version it rolled it sideways
+# (rpy 90, 0, 0), which the learned grasp-reorient does not propose (see pull_grasp).
 name: pull_grasp_pull
 backend: pybullet
 surfaces:
@@ -24,7 +24,12 @@ object:
   shape: {type: cuboid, size: [0.08, 0.10, 0.07]}
   start: {surface: table, xy: [0.45, -0.22], yaw_deg: 40}
 goal:
-  stable: {surface: table, xy: [0.45, -0.2], yaw_deg: -30, rpy_deg: [90, 0, 0]}
+  stable: {surface: table, xy: [0.45, -0.2], yaw_deg: -30, rpy_deg: [0, 90, 0]}
 skeleton: [pull_right, grasp_reorient, pull_right]
-samplers: {default: heuristic}
+samplers:
+  default: gat_cvae
+  settings:
+    gat_cvae:
+      checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient}
+      latent_scale: {pull_right: 3}
 planner: {k_max: 10, timeout_s: 300, seed: 0}
