@@ -43,10 +43,14 @@ falling). These are the models of the single-step ablation table (`tasks/ablatio
 **`wide/`.** Grasp-reorient and pick-place `joint_mask` models trained on their 3,000
 samples plus a supplementary dataset of larger cuboids (sides 5–17 cm) in which the
 grasp-reorient oracle grasps along either side axis (`--oracle-set grasp_axis_power=0`),
-so that the data hold rolls as well as pitches. `tasks/bookshelf.yaml` names them through the
+so that the data hold rolls as well as pitches. `tasks/bookshelf.yaml` names both through the
 sampler's `checkpoints` setting (`{grasp_reorient: wide/joint_mask/grasp_reorient, ...}`,
-resolved against this folder): the bookshelf's 16 cm book and the tasks' roll goals are
-outside the 3,000-sample data. The pick-place model is fine-tuned from the wide
+resolved against this folder), `tasks/pull_grasp.yaml` and `tasks/pull_grasp_pull.yaml` the
+grasp-reorient one: the bookshelf's 16 cm book is outside the 3,000-sample data. The
+supplementary data's 450 samples are too few for rolls, though: where a goal needs the box
+rolled sideways (palms on its near and far faces) neither grasp-reorient model proposes such
+a grasp (0 of 100 feasible where the heuristic found one), so the shipped tasks pitch. The
+pick-place model is fine-tuned from the wide
 grasp-reorient one (`rpo train --init-from`, same architecture): trained from scratch, every
 pick-place run stalled at a contact-orientation loss of 0.09 (palm normals about 25 deg off,
 near the mean of the data's), and the fine-tuned one reaches 0.03 and val total 0.115 (from
