@@ -324,6 +324,7 @@ class _CVAESampler(Sampler):
         surface = context.target_surface or cloud.surface or "table"
         mask_prob = out.get("mask")
         crop = None  # the surface cloud around a point: built on first use, once per batch
+        settle = None  # likewise the subgoal settling (settle_subgoals)
         results: list[SkillParams] = []
         for i in range(n):
             info: dict[str, Any] = {"sampler": self.name, "variant": self.settings["variant"],
@@ -344,8 +345,10 @@ class _CVAESampler(Sampler):
                     crop = self._cropper(context.surface_points.get(surface) if surface is not None else None, xys)
                 T_o, mask, reg = self._register_mask(points, c, preds[i], mask_prob[i], context, surface, crop)
                 if self.settings["settle_subgoals"]:
-                    T_o, reg["settled_deg"] = self._settle(T_o, cloud, self._surface_height(
-                        context, surface, context.surface_points.get(surface) if surface is not None else None))
+                    if settle is None:  # the surface model in the cloud's frame: once per batch
+                        settle = self._settler(cloud, self._surface_height(
+                            context, surface, context.surface_points.get(surface) if surface is not None else None))
+                    T_o, reg["settled_deg"] = settle(T_o)
                 info.update(reg)
             else:
                 T_o = subgoal_from_centred(out["T_o"][i], c)
@@ -490,28 +493,35 @@ class _CVAESampler(Sampler):
                 break
         return best[1], mask, best[2]
 
-    def _settle(self, T: np.ndarray, cloud: CloudState, top: float | None) -> tuple[np.ndarray, float]:
-        """``T`` turned, by the smallest rotation about the moved centroid, so that the face of
-        the object's surface model (:func:`~rpo_framework.geometry.object_surface`) it puts
-        nearest face-down lies flat on the surface at height ``top``, when that takes at most
-        ``settle_max_deg``; and the angle turned (0 when left as it is)."""
+    def _settler(self, cloud: CloudState, top: float | None):
+        """``settle(T) -> (T', degrees)``: ``T`` turned, by the smallest rotation about the
+        moved centroid, so that the face of the object's surface model
+        (:func:`~rpo_framework.geometry.object_surface`) it puts most nearly face-down lies flat
+        on the surface at height ``top``, when that takes at most ``settle_max_deg``, and the
+        angle turned (``T`` and 0 otherwise)."""
         if top is None or cloud.points is None or len(cloud.points) < 10:
-            return T, 0.0
+            return lambda T: (T, 0.0)
         surf = self._surface(cloud)
         if not surf.planes:
-            return T, 0.0
-        A = T @ np.asarray(cloud.T_from_root, float)  # root frame -> after the subgoal
-        normals = np.array([pl.normal for pl in surf.planes]) @ A[:3, :3].T
-        k = int(np.argmin(normals[:, 2]))  # the face turned most nearly down
+            return lambda T: (T, 0.0)
+        T_root = np.asarray(cloud.T_from_root, float)  # everything in the cloud's frame from here
+        normals = np.array([pl.normal for pl in surf.planes]) @ T_root[:3, :3].T
+        centroids = transform_points(T_root, np.array([pl.centroid for pl in surf.planes]))  # the inliers' means
+        c = transform_points(T_root, surf.points.mean(axis=0))
+        cos_max = np.cos(np.radians(float(self.settings["settle_max_deg"])))
         down = np.array([0.0, 0.0, -1.0])
-        angle = float(np.degrees(np.arccos(np.clip(normals[k] @ down, -1.0, 1.0))))
-        if angle > float(self.settings["settle_max_deg"]):
-            return T, 0.0
-        c = transform_points(A, surf.points).mean(axis=0)
-        T = _translation(c) @ make_transform(rotation_between(normals[k], down)) @ _translation(-c) @ T
-        face = transform_points(T @ np.asarray(cloud.T_from_root, float), surf.points[surf.planes[k].indices])
-        T = _translation([0.0, 0.0, top - float(face[:, 2].mean())]) @ T
-        return T, angle
+
+        def settle(T: np.ndarray) -> tuple[np.ndarray, float]:
+            n = normals @ T[:3, :3].T
+            k = int(np.argmin(n[:, 2]))  # the face turned most nearly down
+            if -n[k, 2] < cos_max:
+                return T, 0.0
+            moved_c = T[:3, :3] @ c + T[:3, 3]
+            T = _translation(moved_c) @ make_transform(rotation_between(n[k], down)) @ _translation(-moved_c) @ T
+            T = _translation([0.0, 0.0, top - float(T[2, :3] @ centroids[k] + T[2, 3])]) @ T
+            return T, float(np.degrees(np.arccos(np.clip(-n[k, 2], -1.0, 1.0))))
+
+        return settle
 
     @staticmethod
     def _initial_rotation(name: str, pred: np.ndarray, src: np.ndarray, c: np.ndarray) -> np.ndarray:
