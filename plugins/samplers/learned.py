@@ -88,8 +88,8 @@ Settings (all optional):
     Latents are drawn from ``N(0, s^2 I)`` with ``s = latent_scale``: the paper's prior at
     1; above 1 the proposals spread wider (a sampling temperature). One number for every
     skill, or a mapping ``{skill: s}`` (skills it does not name get 1), e.g.
-    ``{pull_right: 2}``: the trained pull models' subgoals spread about half as wide as
-    their data's at 1.
+    ``{pull_right: 3}`` (the pull tasks' setting): the trained pull models' subgoals spread
+    about half as wide as their data's at 1.
 ``torch_threads`` (``1``)
     Intra-op threads for the forward pass (restored afterwards); ``None`` keeps torch's
     setting. One thread is somewhat slower on an idle machine (about 20 instead of 15 ms
@@ -147,6 +147,14 @@ _ICP_CROP_MARGIN = 0.03
 _PENETRATION_TOL = 0.005
 
 
+def _as_float(value: Any) -> float:
+    """``value`` as a float, NaN (which fails every range check) when it is not a number."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
 def _translation(p) -> np.ndarray:
     return make_transform(p=np.asarray(p, float))
 
@@ -188,11 +196,7 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: icp_inits must be a non-empty list of {list(_ICP_INITS)}")
         if not 0.0 < float(merged["mask_threshold"]) < 1.0:
             raise RpoError(f"{self.name} sampler: mask_threshold must be in (0, 1)")
-        try:
-            accept = float(merged["icp_accept"])
-        except (TypeError, ValueError):
-            accept = float("nan")
-        if not accept >= 0.0:
+        if not _as_float(merged["icp_accept"]) >= 0.0:
             raise RpoError(f"{self.name} sampler: icp_accept must be a number >= 0, got {merged['icp_accept']!r}")
         if not isinstance(merged["settle_subgoals"], bool):
             raise RpoError(f"{self.name} sampler: settle_subgoals must be true or false")
@@ -202,11 +206,7 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: min_mask_points must be at least 3")
         scales = merged["latent_scale"]
         for scale in (scales.values() if isinstance(scales, dict) else [scales]):
-            try:
-                scale = float(scale)
-            except (TypeError, ValueError):
-                scale = float("nan")
-            if not 0.0 < scale <= 10.0:
+            if not 0.0 < _as_float(scale) <= 10.0:
                 raise RpoError(f"{self.name} sampler: latent_scale must be a number in (0, 10] or a mapping "
                                f"skill -> such a number, got {merged['latent_scale']!r}")
         if not isinstance(merged["align_contacts"], bool):
