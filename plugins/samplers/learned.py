@@ -322,9 +322,9 @@ class _CVAESampler(Sampler):
             T_pc = self._align_contacts(T_pc, cloud)
 
         surface = context.target_surface or cloud.surface or "table"
+        target = context.surface_points.get(surface)  # the surface's cloud, if it was observed
         mask_prob = out.get("mask")
-        crop = None  # the surface cloud around a point: built on first use, once per batch
-        settle = None  # likewise the subgoal settling (settle_subgoals)
+        crop = settle = None  # the surface cloud around a point and the subgoal settling: once per batch
         results: list[SkillParams] = []
         for i in range(n):
             info: dict[str, Any] = {"sampler": self.name, "variant": self.settings["variant"],
@@ -342,12 +342,11 @@ class _CVAESampler(Sampler):
                 if crop is None:  # every proposal's subgoal, and the planar positions of the centroid
                     preds = subgoal_from_centred(out["T_o"], c)
                     xys = (np.einsum("nij,j->ni", preds[:, :3, :3], c) + preds[:, :3, 3])[:, :2]
-                    crop = self._cropper(context.surface_points.get(surface) if surface is not None else None, xys)
+                    crop = self._cropper(target, xys)
+                    if self.settings["settle_subgoals"]:  # the surface model in the cloud's frame
+                        settle = self._settler(cloud, self._surface_height(context, surface, target))
                 T_o, mask, reg = self._register_mask(points, c, preds[i], mask_prob[i], context, surface, crop)
-                if self.settings["settle_subgoals"]:
-                    if settle is None:  # the surface model in the cloud's frame: once per batch
-                        settle = self._settler(cloud, self._surface_height(
-                            context, surface, context.surface_points.get(surface) if surface is not None else None))
+                if settle is not None:
                     T_o, reg["settled_deg"] = settle(T_o)
                 info.update(reg)
             else:
