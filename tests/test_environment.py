@@ -1,0 +1,50 @@
+"""The test extra installs everything the project ships, so no test can skip for a package."""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import pytest
+
+from conftest import skip_is_for_a_missing_package
+
+#: Every third-party package a shipped plugin or executor imports.
+SHIPPED = ["numpy", "scipy", "torch", "torch_geometric", "pybullet", "sapien", "open3d", "ompl",
+           "pluggy", "yaml", "pydantic", "trimesh", "typer", "rich", "ray", "safetensors", "numba"]
+
+
+@pytest.mark.parametrize("module", SHIPPED)
+def test_every_shipped_package_is_installed(module):
+    if module == "open3d":  # imported through the project's loader, which preloads libusb
+        from rpo_framework.geometry._open3d import import_open3d
+
+        assert import_open3d().__name__ == "open3d"
+    else:
+        importlib.import_module(module)
+
+
+def test_a_skip_for_a_missing_package_fails_the_run(pytester):
+    pytester.makeconftest((Path(__file__).parent / "conftest.py").read_text())
+    pytester.makepyfile(test_skips="""
+        import pytest
+
+        def test_missing():
+            pytest.importorskip("surely_not_a_module_rpo")
+
+        def test_gpu():
+            pytest.skip("needs a GPU")
+    """)
+    result = pytester.runpytest("-p", "no:cacheprovider")
+    result.assert_outcomes(failed=1, skipped=1)
+
+
+@pytest.mark.parametrize("reason, counts", [
+    ("could not import 'ray': No module named 'ray'", True),
+    ("sapien is not installed", True),
+    ("needs a GPU", False),
+    ("no Vulkan render device: sapien is not installed with rendering", False),
+    ("reads /proc", False),
+])
+def test_which_skips_count_as_missing_packages(reason, counts):
+    assert skip_is_for_a_missing_package(reason) is counts
