@@ -24,10 +24,10 @@ Learned skill samplers trained by `rpo train` on data the project generated with
 `rpo datagen` (real skill executions in pybullet, labelled from what happened: see
 `docs/learning.md`). The sampler plugins `gat_cvae` (variants `joint_mask`, `indep_mask`,
 `joint_trans`) and `pointnet_cvae` load `models/<variant>/<skill>/best.json` by default
-(`$RPO_MODELS_DIR` overrides the folder). Each run folder holds the weights (`best.pt`,
-loaded with `torch.load(weights_only=True)`), their card `best.json` (variant,
-hyper-parameters, dataset manifest hash, code version, split, losses), the per-epoch
-losses `history.csv` and their plot `loss.png`.
+(`$RPO_MODELS_DIR` overrides the folder). Each run folder holds the weights
+(`best.safetensors`: tensors only, nothing executable; their sha256 is in the card), their
+card `best.json` (variant, hyper-parameters, dataset manifest hash, code version, split,
+losses), the per-epoch losses `history.csv` and their plot `loss.png`.
 
 Left-arm models are trained on the right arm's data mirrored through the x-z plane
 (`rpo train --skill pull_left --data data/pull_right` does it; `docs/learning.md`,
@@ -69,7 +69,7 @@ def rows(root: Path) -> list[dict]:
         c = json.loads(card.read_text())
         run = card.parent
         hist = list(csv.DictReader((run / "history.csv").open())) if (run / "history.csv").exists() else []
-        size = sum(p.stat().st_size for p in run.iterdir() if p.name.startswith("best."))
+        size = (run / c["weights"]).stat().st_size
         m = c.get("metrics", {})
         out.append({
             "variant": c["model"]["variant"], "skill": c["skill"], "cls": c["model"]["class"],
@@ -85,6 +85,16 @@ def data_name(d: dict) -> str:
     if d.get("datasets"):  # several folders
         return " + ".join(Path(x["path"]).name for x in d["datasets"])
     return d["source_skill"]
+
+
+def manifest(name: str) -> dict:
+    """The manifest of dataset ``name``: the data folder's, else the copy shipped in
+    ``datasets/`` (the data folders themselves are not in the repository)."""
+    for path in (HERE.parent / "data" / name / "manifest.json", HERE.parent / "datasets" / f"{name}.manifest.json"):
+        if path.exists():
+            return json.loads(path.read_text())
+    raise SystemExit(f"no manifest for dataset {name!r}: neither data/{name}/manifest.json nor "
+                     f"datasets/{name}.manifest.json exists")
 
 
 def main() -> None:
@@ -124,8 +134,7 @@ def main() -> None:
     for name, d in sorted(seen.items()):
         skill, extra = name, ""
         if d.get("size_range"):  # a supplementary dataset: its manifest has what made it
-            man = json.loads((HERE.parent / "data" / name / "manifest.json").read_text()) \
-                if (HERE.parent / "data" / name / "manifest.json").exists() else {}
+            man = manifest(name)
             skill = man.get("skill", name.removesuffix("_wide"))
             lo, hi = d["size_range"]
             extra = f" --size-range {lo} {hi} --seed {man.get('seed', 0)}" + "".join(

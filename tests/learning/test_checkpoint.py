@@ -4,6 +4,7 @@ refused with one RpoError naming the file; legacy ``.pt`` weights load without p
 import hashlib
 import json
 import re
+from pathlib import Path
 
 import pytest
 import safetensors.torch
@@ -351,3 +352,19 @@ def test_training_state_round_trip_and_damage(tmp_path):
     refused(path, load_training_state, tmp_path, match="not an rpo training state")
     path.unlink()
     refused(path, load_training_state, tmp_path, match="does not exist")
+
+
+# ------------------------------------------------------------------ the shipped models
+
+SHIPPED = Path(__file__).resolve().parents[2] / "models"
+
+
+def test_the_shipped_models_are_safetensors_and_load():
+    cards = sorted(SHIPPED.rglob("best.json"))
+    assert len(cards) >= 14, cards
+    assert not sorted(SHIPPED.rglob("*.pt")), "pickle-format weights shipped"
+    for path in cards:
+        model, card = load_checkpoint(path)
+        weights = path.parent / card["weights"]
+        assert card["weights"] == "best.safetensors" and card["weights_sha256"] == sha256(weights), path
+        assert card["parameters"] == sum(p.numel() for p in model.parameters()), path
