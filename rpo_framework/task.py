@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import stat
 from pathlib import Path
 from typing import Annotated, Any, Iterable, Literal, Union
 
@@ -39,34 +40,116 @@ TABLE_CENTER_XY = (0.11091, 0.0)
 TABLE_SIZE = (0.979, 1.0, 0.0191)  # x, y (world frame) and thickness
 
 
+# ------------------------------------------------------------------------------- bounds
+#
+# What a task may ask for (docs/tasks.md, "Bounds"): sizes a YuMi's palms can handle,
+# positions within a few metres of the robot, angles within two turns. Everything numeric
+# must be finite (no .nan / .inf).
+
+#: Side lengths of an object (cuboid sides, cylinder and bottle heights and diameters, a
+#: mesh's bounding box after scaling), metres.
+OBJECT_SIDE_RANGE = (0.005, 0.6)
+#: Side lengths (x, y, thickness) of a box surface, metres.
+SURFACE_SIDE_RANGE = (0.005, 2.0)
+#: Every coordinate of a position (surface tops, poses, relative goals), metres.
+POSITION_LIMIT = 5.0
+#: Every angle (yaw_deg, rpy_deg), degrees.
+ANGLE_LIMIT_DEG = 720.0
+#: Object mass, kg.
+MASS_RANGE = (0.001, 5.0)
+#: Planning and replanning budgets, seconds (one day).
+MAX_TIMEOUT_S = 86400.0
+#: Task files larger than this are refused before parsing; mesh files likewise.
+MAX_TASK_BYTES = 1 << 20
+MAX_MESH_BYTES = 100 << 20
+#: YAML nesting depth and number of values (after expanding anchors/aliases).
+MAX_YAML_DEPTH = 50
+MAX_YAML_NODES = 100_000
+#: Skeleton steps.
+MAX_SKELETON_STEPS = 100
+
+
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=False, validate_assignment=False)
+    model_config = ConfigDict(extra="forbid", frozen=False, validate_assignment=False, allow_inf_nan=False)
 
 
-def _positive_vector(n: int):
-    def check(v: Any) -> list[float]:
+def _short(v: Any, limit: int = 60) -> str:
+    text = repr(v)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _numbers(v: Any, n: int, what: str) -> list[float]:
+    """``v`` as ``n`` finite floats, or a ValueError saying ``expected n <what>``."""
+    if isinstance(v, (str, bytes, dict)) or not hasattr(v, "__iter__"):
+        raise ValueError(f"expected {n} {what}")
+    vals = []
+    for x in v:
+        if isinstance(x, bool):
+            raise ValueError(f"expected {n} {what}")
         try:
-            vals = [float(x) for x in v]
-        except (TypeError, ValueError):
+            vals.append(float(x))
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError(f"expected {n} {what}") from None
+        if len(vals) > n:
+            break
+    if len(vals) != n:
+        raise ValueError(f"expected {n} {what}")
+    if not all(np.isfinite(vals)):
+        raise ValueError(f"expected {n} finite {what} (got {_short(list(v))})")
+    return vals
+
+
+def _within(vals: list[float], lo: float, hi: float, what: str, unit: str = "") -> list[float]:
+    bad = [x for x in vals if not lo <= x <= hi]
+    if bad:
+        raise ValueError(f"{what} must be within [{lo:g}, {hi:g}]{' ' + unit if unit else ''} (got {bad[0]:g})")
+    return vals
+
+
+def _positive_vector(n: int, side_range: tuple[float, float] | None = None, what: str = "each side"):
+    def check(v: Any) -> list[float]:
+        vals = _numbers(v, n, "positive numbers")
+        if not all(x > 0 for x in vals):
             raise ValueError(f"expected {n} positive numbers")
-        if len(vals) != n or not all(x > 0 for x in vals):
-            raise ValueError(f"expected {n} positive numbers")
-        return vals
+        return _within(vals, *side_range, what, "m") if side_range else vals
 
     return check
 
 
-def _vector(n: int):
+def _vector(n: int, limit: float | None = None, what: str = "each value", unit: str = ""):
     def check(v: Any) -> list[float]:
-        try:
-            vals = [float(x) for x in v]
-        except (TypeError, ValueError):
-            raise ValueError(f"expected {n} numbers")
-        if len(vals) != n or not all(np.isfinite(vals)):
-            raise ValueError(f"expected {n} numbers")
-        return vals
+        vals = _numbers(v, n, "numbers")
+        return _within(vals, -limit, limit, what, unit) if limit is not None else vals
 
     return check
+
+
+def _non_finite(v: Any, where: str = "", depth: int = 0) -> str | None:
+    """Where, in a tree of plain values, a float is nan or inf (``None`` when nowhere)."""
+    if isinstance(v, float):
+        return None if np.isfinite(v) else f"{where or 'value'}: not a finite number ({v})"
+    if depth > MAX_YAML_DEPTH:
+        return f"{where}: nested too deeply"
+    items = v.items() if isinstance(v, dict) else enumerate(v) if isinstance(v, list) else ()
+    for k, x in items:
+        found = _non_finite(x, f"{where}.{k}" if where else str(k), depth + 1)
+        if found:
+            return found
+    return None
+
+
+def _finite_settings(v: Any) -> Any:
+    found = _non_finite(v)
+    if found:
+        raise ValueError(found)
+    return v
+
+
+_Metres = Annotated[float, Field(ge=-POSITION_LIMIT, le=POSITION_LIMIT)]
+_Degrees = Annotated[float, Field(ge=-ANGLE_LIMIT_DEG, le=ANGLE_LIMIT_DEG)]
+_Seconds = Annotated[float, Field(gt=0, le=MAX_TIMEOUT_S)]
+_POS = dict(limit=POSITION_LIMIT, what="each coordinate", unit="m")
+_ANG = dict(limit=ANGLE_LIMIT_DEG, what="each angle", unit="degrees")
 
 
 Vec3 = Annotated[list[float], Field(json_schema_extra={"len": 3})]
@@ -88,12 +171,13 @@ class Surface(_Model):
     kind: Literal["table", "box"] = "box"
     size: list[float] | None = None
     top: list[float] | None = None
-    yaw_deg: float = 0.0
+    yaw_deg: _Degrees = 0.0
     friction: float = Field(0.2, ge=0.0, le=5.0)
     legs: bool = True
 
-    _size = field_validator("size", mode="before")(lambda cls, v: None if v is None else _positive_vector(3)(v))
-    _top = field_validator("top", mode="before")(lambda cls, v: None if v is None else _vector(3)(v))
+    _size = field_validator("size", mode="before")(
+        lambda cls, v: None if v is None else _positive_vector(3, SURFACE_SIDE_RANGE)(v))
+    _top = field_validator("top", mode="before")(lambda cls, v: None if v is None else _vector(3, **_POS)(v))
 
     @model_validator(mode="after")
     def _fill(self) -> "Surface":
@@ -126,26 +210,38 @@ class Surface(_Model):
 # ------------------------------------------------------------------------------ objects
 
 
+_SIDE = dict(ge=OBJECT_SIDE_RANGE[0], le=OBJECT_SIDE_RANGE[1])
+_RADIUS = dict(ge=OBJECT_SIDE_RANGE[0] / 2, le=OBJECT_SIDE_RANGE[1] / 2)
+
+
 class Cuboid(_Model):
     type: Literal["cuboid"]
     size: list[float]
-    _size = field_validator("size", mode="before")(lambda cls, v: _positive_vector(3)(v))
+    _size = field_validator("size", mode="before")(lambda cls, v: _positive_vector(3, OBJECT_SIDE_RANGE)(v))
 
 
 class Cylinder(_Model):
     type: Literal["cylinder"]
-    radius: float = Field(gt=0)
-    height: float = Field(gt=0)
+    radius: float = Field(**_RADIUS)
+    height: float = Field(**_SIDE)
 
 
 class Bottle(_Model):
     """A procedurally made bottle: a cylinder body, a shoulder and a neck (revolved profile)."""
 
     type: Literal["bottle"]
-    radius: float = Field(0.035, gt=0)
-    height: float = Field(0.16, gt=0)
-    neck_radius: float = Field(0.012, gt=0)
-    neck_height: float = Field(0.04, gt=0)
+    radius: float = Field(0.035, **_RADIUS)
+    height: float = Field(0.16, **_SIDE)
+    neck_radius: float = Field(0.012, gt=0, le=_RADIUS["le"])
+    neck_height: float = Field(0.04, gt=0, le=_SIDE["le"])
+
+    @model_validator(mode="after")
+    def _proportions(self) -> "Bottle":
+        if self.neck_radius > self.radius:
+            raise ValueError(f"neck_radius {self.neck_radius:g} is larger than radius {self.radius:g}")
+        if self.neck_height >= self.height:
+            raise ValueError(f"neck_height {self.neck_height:g} is not less than height {self.height:g}")
+        return self
 
 
 class MeshShape(_Model):
@@ -157,14 +253,28 @@ class MeshShape(_Model):
     scale: float | list[float] = 1.0
     collision: Literal["convex", "decomposed"] = "convex"
 
-    @field_validator("scale")
+    @field_validator("file")
+    @classmethod
+    def _file(cls, v: str) -> str:
+        if not v.strip() or "\x00" in v:
+            raise ValueError("expected the path of a mesh file")
+        return v
+
+    @field_validator("scale", mode="before")
     @classmethod
     def _scale(cls, v: Any) -> Any:
-        if isinstance(v, (int, float)):
-            if v <= 0:
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            try:
+                v = float(v)
+            except OverflowError:
+                v = float("inf")
+            if not (np.isfinite(v) and v > 0):
                 raise ValueError("expected a positive number or 3 positive numbers")
-            return float(v)
-        return _positive_vector(3)(v)
+            return v
+        try:
+            return _positive_vector(3)(v)
+        except ValueError:
+            raise ValueError("expected a positive number or 3 positive numbers") from None
 
 
 Shape = Annotated[Union[Cuboid, Cylinder, Bottle, MeshShape], Field(discriminator="type")]
@@ -177,15 +287,17 @@ class PoseSpec(_Model):
     rpy_deg: list[float] | None = None
     quat: list[float] | None = None
 
-    _position = field_validator("position", mode="before")(lambda cls, v: _vector(3)(v))
-    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: None if v is None else _vector(3)(v))
+    _position = field_validator("position", mode="before")(lambda cls, v: _vector(3, **_POS)(v))
+    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: None if v is None else _vector(3, **_ANG)(v))
 
-    @field_validator("quat")
+    @field_validator("quat", mode="before")
     @classmethod
     def _quat(cls, v: Any) -> Any:
         if v is None:
             return v
         q = _vector(4)(v)
+        if max(abs(x) for x in q) > 1e6:
+            raise ValueError("expected a quaternion (x, y, z, w) of moderate numbers (normalised on use)")
         if np.linalg.norm(q) < 1e-9:
             raise ValueError("expected a non-zero quaternion (x, y, z, w)")
         return q
@@ -211,19 +323,31 @@ class StablePoseSpec(_Model):
 
     surface: str
     xy: list[float]
-    yaw_deg: float = 0.0
+    yaw_deg: _Degrees = 0.0
     rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
 
-    _xy = field_validator("xy", mode="before")(lambda cls, v: _vector(2)(v))
-    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: _vector(3)(v))
+    _xy = field_validator("xy", mode="before")(lambda cls, v: _vector(2, **_POS)(v))
+    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: _vector(3, **_ANG)(v))
 
 
 class ObjectSpec(_Model):
     shape: Shape
     start: Union[StablePoseSpec, PoseSpec]
-    mass: float = Field(0.2, gt=0)
+    mass: float = Field(0.2, ge=MASS_RANGE[0], le=MASS_RANGE[1])
     friction: float = Field(0.5, ge=0.0, le=5.0)
     color: list[float] = Field(default_factory=lambda: [0.85, 0.2, 0.2, 1.0])
+
+    @field_validator("color", mode="before")
+    @classmethod
+    def _color(cls, v: Any) -> Any:
+        try:
+            vals = _numbers(v, 4, "numbers")
+        except ValueError:
+            try:
+                vals = [*_numbers(v, 3, "numbers"), 1.0]
+            except ValueError:
+                raise ValueError("expected 3 or 4 numbers in [0, 1] (r, g, b[, a])") from None
+        return _within(vals, 0.0, 1.0, "each colour component")
 
     @field_validator("start", mode="before")
     @classmethod
@@ -267,17 +391,48 @@ def object_mesh(shape: Any):
         mesh.apply_translation([0, 0, -shape.height / 2])
         return mesh
     if isinstance(shape, MeshShape):
-        path = Path(shape.file).expanduser()
-        if not path.is_file():
-            raise RpoError(f"object.shape.file: mesh file not found: {shape.file}")
-        try:
-            mesh = trimesh.load(str(path), force="mesh")
-        except Exception as exc:  # trimesh raises many types for bad files
-            raise RpoError(f"object.shape.file: cannot read mesh {shape.file}: {exc}")
-        scale = shape.scale if isinstance(shape.scale, list) else [shape.scale] * 3
-        mesh.apply_scale(scale) if len(set(scale)) == 1 else mesh.apply_transform(np.diag([*scale, 1.0]))
-        return mesh
+        return _load_mesh(shape)
     raise TypeError(f"unknown shape {shape!r}")
+
+
+def _load_mesh(shape: "MeshShape"):
+    """The mesh file of ``shape``, scaled, checked to be a mesh of sensible size."""
+    import trimesh
+
+    where = "object.shape.file"
+    path = Path(shape.file).expanduser()
+    _check_regular_file(path, MAX_MESH_BYTES, f"{where}: mesh file", missing=f"{where}: mesh file not found: {shape.file}")
+    try:
+        with open(path, "rb") as f:
+            f.read(1)
+    except OSError as exc:
+        raise RpoError(f"{where}: cannot read mesh {shape.file}: {_os_reason(exc)}") from None
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise RpoError(f"{where}: cannot read mesh {shape.file}: {_short(str(exc) or type(exc).__name__, 200)}") from None
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise RpoError(f"{where}: {shape.file} is not a triangle mesh (trimesh read a {type(mesh).__name__})")
+    if len(mesh.faces) == 0:
+        raise RpoError(f"{where}: {shape.file} is not a mesh: no faces (an empty file or one trimesh cannot parse "
+                       f"as {path.suffix or 'a mesh'})")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise RpoError(f"{where}: {shape.file} has vertices that are not finite numbers")
+    scale = shape.scale if isinstance(shape.scale, list) else [shape.scale] * 3
+    mesh.apply_scale(scale) if len(set(scale)) == 1 else mesh.apply_transform(np.diag([*scale, 1.0]))
+    extents = np.asarray(mesh.extents, float)
+    lo, hi = OBJECT_SIDE_RANGE
+    if not (np.all(np.isfinite(extents)) and np.all(extents >= lo) and np.all(extents <= hi)):
+        raise RpoError(f"{where}: {shape.file} scaled by {shape.scale} is {np.round(extents, 4).tolist()} m; "
+                       f"each side of an object must be within [{lo:g}, {hi:g}] m (set object.shape.scale)")
+    try:
+        hull = mesh.convex_hull
+        ok = len(hull.faces) > 0 and float(hull.volume) > 0
+    except Exception:  # qhull fails on flat or degenerate point sets
+        ok = False
+    if not ok:
+        raise RpoError(f"{where}: {shape.file} encloses no volume (its convex hull is flat or degenerate)")
+    return mesh
 
 
 def shape_symmetries(shape: Any) -> list[np.ndarray]:
@@ -311,8 +466,8 @@ class RelativeGoal(_Model):
     xyz: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
     rpy_deg: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
 
-    _xyz = field_validator("xyz", mode="before")(lambda cls, v: _vector(3)(v))
-    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: _vector(3)(v))
+    _xyz = field_validator("xyz", mode="before")(lambda cls, v: _vector(3, **_POS)(v))
+    _rpy = field_validator("rpy_deg", mode="before")(lambda cls, v: _vector(3, **_ANG)(v))
 
 
 class GoalSpec(_Model):
@@ -346,6 +501,8 @@ class SamplerChoice(_Model):
     per_skill: dict[str, str] = Field(default_factory=dict)
     settings: dict[str, dict[str, Any]] = Field(default_factory=dict)
 
+    _settings = field_validator("settings")(lambda cls, v: _finite_settings(v))
+
     def for_skill(self, skill: str) -> str:
         return self.per_skill.get(skill, self.default)
 
@@ -354,23 +511,25 @@ class PreconditionChoice(_Model):
     name: str
     settings: dict[str, Any] = Field(default_factory=dict)
 
+    _settings = field_validator("settings")(lambda cls, v: _finite_settings(v))
+
 
 class PlannerSettings(_Model):
-    k_max: int = Field(10, ge=1)
-    timeout_s: float = Field(300.0, gt=0)
-    seed: int = 0
+    k_max: int = Field(10, ge=1, le=1000)
+    timeout_s: _Seconds = 300.0
+    seed: int = Field(0, ge=0, le=2**63 - 1)
 
 
 class ExecutionSettings(_Model):
-    success_cm: float = Field(3.0, gt=0)
-    success_deg: float = Field(20.0, gt=0)
+    success_cm: float = Field(3.0, gt=0, le=100)
+    success_deg: float = Field(20.0, gt=0, le=180)
     #: Before each step after the first, look again; when the object is further than
     #: replan_cm / replan_deg from where the plan expects it, plan the rest anew.
     replan: bool = True
-    replan_cm: float = Field(1.5, gt=0)
-    replan_deg: float = Field(5.0, gt=0)
-    replan_timeout_s: float = Field(60.0, gt=0)
-    max_replans: int = Field(3, ge=0)
+    replan_cm: float = Field(1.5, gt=0, le=100)
+    replan_deg: float = Field(5.0, gt=0, le=180)
+    replan_timeout_s: _Seconds = 60.0
+    max_replans: int = Field(3, ge=0, le=100)
 
 
 class NoiseSettings(_Model):
@@ -378,17 +537,17 @@ class NoiseSettings(_Model):
     pixel jitter sigma (pixels), depth quantisation step (metres, 0 = none)."""
 
     enabled: bool = False
-    axial_base: float = Field(0.0012, ge=0)
-    axial_quadratic: float = Field(0.0019, ge=0)
-    lateral_px: float = Field(0.5, ge=0)
-    quantization: float = Field(0.001, ge=0)
+    axial_base: float = Field(0.0012, ge=0, le=0.1)
+    axial_quadratic: float = Field(0.0019, ge=0, le=1.0)
+    lateral_px: float = Field(0.5, ge=0, le=50)
+    quantization: float = Field(0.001, ge=0, le=0.1)
 
 
 class PerceptionSettings(_Model):
     width: int = Field(640, ge=16, le=4096)
     height: int = Field(480, ge=16, le=4096)
     fov_deg: float = Field(60.0, gt=1, lt=179)
-    n_points: int = Field(100, ge=8)
+    n_points: int = Field(100, ge=8, le=100_000)
     noise: NoiseSettings = Field(default_factory=NoiseSettings)
 
 
@@ -401,13 +560,23 @@ class Task(_Model):
     surfaces: list[Surface] = Field(default_factory=lambda: [Surface(name="table", kind="table")])
     object: ObjectSpec
     goal: GoalSpec
-    skeleton: list[SkeletonStep] = Field(min_length=1)
+    skeleton: list[SkeletonStep] = Field(min_length=1, max_length=MAX_SKELETON_STEPS)
     samplers: SamplerChoice = Field(default_factory=SamplerChoice)
     preconditions: dict[str, list[PreconditionChoice]] = Field(default_factory=dict)
     skill_settings: dict[str, dict[str, Any]] = Field(default_factory=dict)
     planner: PlannerSettings = Field(default_factory=PlannerSettings)
     execution: ExecutionSettings = Field(default_factory=ExecutionSettings)
     perception: PerceptionSettings = Field(default_factory=PerceptionSettings)
+
+    _settings = field_validator("backend_settings", "skill_settings")(lambda cls, v: _finite_settings(v))
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not v.strip() or len(v) > 128 or any(c in v for c in "/\\") or not v.isprintable():
+            raise ValueError("expected a short printable name (1-128 characters, no slashes); "
+                             "it names the run's output folder")
+        return v
 
     @field_validator("skeleton", mode="before")
     @classmethod
@@ -495,6 +664,136 @@ class Task(_Model):
 # --------------------------------------------------------------------- loading and errors
 
 
+def _os_reason(exc: OSError) -> str:
+    if isinstance(exc, PermissionError):
+        return "permission denied"
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def _check_regular_file(path: Path, max_bytes: int, what: str, missing: str) -> None:
+    """Refuse a path that is missing, a directory, not a regular file or larger than
+    ``max_bytes``, with one clear message."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise RpoError(missing) from None
+    except (OSError, ValueError) as exc:
+        reason = _os_reason(exc) if isinstance(exc, OSError) else str(exc)
+        raise RpoError(f"{what} {path}: cannot be read ({reason})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise RpoError(f"{what} {path} is a directory, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise RpoError(f"{what} {path} is not a regular file")
+    if st.st_size > max_bytes:
+        raise RpoError(f"{what} {path} is too large ({st.st_size / 2**20:.1f} MiB; at most {max_bytes / 2**20:g} MiB)")
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses documents nested deeper than
+    :data:`MAX_YAML_DEPTH` or holding more than :data:`MAX_YAML_NODES` values once
+    anchors/aliases are expanded ("billion laughs"), aliases that refer to themselves and
+    a key given twice in one mapping."""
+
+    def __init__(self, stream: Any):
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                raise yaml.composer.ComposerError(None, None, f"nested deeper than {MAX_YAML_DEPTH} levels",
+                                                  self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key, _ in node.value:
+                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+                    if (key.tag, key.value) in seen:
+                        raise yaml.constructor.ConstructorError(None, None, f"duplicate key {_short(key.value)}",
+                                                                key.start_mark)
+                    seen.add((key.tag, key.value))
+        return super().construct_mapping(node, deep)
+
+    def get_single_node(self) -> Any:
+        node = super().get_single_node()
+        if node is not None:
+            _check_node_graph(node)
+        return node
+
+
+def _check_node_graph(root: Any) -> None:
+    """Size and depth of a composed YAML document as the tree its aliases expand to."""
+    def kids(node: Any) -> list:
+        if isinstance(node, yaml.SequenceNode):
+            return list(node.value)
+        if isinstance(node, yaml.MappingNode):
+            return [x for pair in node.value for x in pair]
+        return []
+
+    def fail(problem: str, node: Any) -> None:
+        raise yaml.composer.ComposerError(None, None, problem, node.start_mark)
+
+    done: dict[int, tuple[int, int]] = {}
+    active: set[int] = set()
+    stack = [(root, False)]
+    while stack:
+        node, finished = stack.pop()
+        nid = id(node)
+        if finished:
+            children = kids(node)
+            size = 1 + sum(done[id(k)][0] for k in children)
+            depth = 1 + max((done[id(k)][1] for k in children), default=0)
+            active.discard(nid)
+            done[nid] = (size, depth)
+            if size > MAX_YAML_NODES:
+                fail(f"more than {MAX_YAML_NODES} values once anchors and aliases are expanded", node)
+            if depth > MAX_YAML_DEPTH:
+                fail(f"nested deeper than {MAX_YAML_DEPTH} levels once aliases are expanded", node)
+            continue
+        if nid in done:
+            continue
+        active.add(nid)
+        stack.append((node, True))
+        for k in kids(node):
+            if id(k) in active:
+                fail("an alias refers to a value that contains it", k)
+            if id(k) not in done:
+                stack.append((k, False))
+
+
+def safe_load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` with bounded nesting and alias expansion (see :class:`_BoundedLoader`)."""
+    loader = _BoundedLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def _read_task_text(path: Path) -> str:
+    """The text of a task file: a regular UTF-8 file of at most :data:`MAX_TASK_BYTES`."""
+    _check_regular_file(path, MAX_TASK_BYTES, "task file", missing=f"task file not found: {path}")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_TASK_BYTES + 1)
+    except OSError as exc:
+        raise RpoError(f"task file {path}: cannot be read ({_os_reason(exc)})") from None
+    if len(data) > MAX_TASK_BYTES:
+        raise RpoError(f"task file {path} is too large (at most {MAX_TASK_BYTES / 2**20:g} MiB)")
+    if b"\x00" in data:
+        raise RpoError(f"{path}: not a task file (binary data; a task is a YAML text file)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RpoError(f"{path}: not a task file (not UTF-8 text: byte 0x{data[exc.start]:02x} at offset "
+                       f"{exc.start}; a task is a YAML text file)") from None
+
+
 def _format_loc(loc: tuple) -> str:
     parts = [str(p) for p in loc if not (isinstance(p, str) and p in _UNION_TAGS)]
     return ".".join(parts) if parts else "(top level)"
@@ -521,6 +820,11 @@ def _messages(err: ValidationError) -> list[str]:
     return list(dict.fromkeys(out))
 
 
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    problem = str(getattr(exc, "problem", None) or exc)
+    return problem if len(problem) <= 200 else problem[:197] + "..."
+
+
 def apply_overrides(raw: dict, overrides: Iterable[str]) -> dict:
     """Apply ``dotted.key=value`` overrides (values parsed as YAML) to a raw task dict."""
     data = copy.deepcopy(raw)
@@ -531,9 +835,13 @@ def apply_overrides(raw: dict, overrides: Iterable[str]) -> dict:
             continue
         key, _, text = item.partition("=")
         try:
-            value = yaml.safe_load(text) if text.strip() else ""
+            value = safe_load_yaml(text) if text.strip() else ""
         except yaml.YAMLError as exc:
-            problems.append(f"--set {key}: value is not valid YAML ({exc})")
+            problems.append(f"--set {key}: value is not valid YAML ({_yaml_problem(exc)})")
+            continue
+        found = _non_finite(value, key.strip())
+        if found:
+            problems.append(f"--set {found}")
             continue
         parts = key.strip().split(".")
         node: Any = data
@@ -574,14 +882,13 @@ def load_task(path: str | Path, overrides: Iterable[str] = (), registry: Any = N
     Mesh paths are resolved relative to the task file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise RpoError(f"task file not found: {path}")
+    text = _read_task_text(path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = safe_load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-        raise RpoError(f"{path}: invalid task", [f"not valid YAML{where}: {getattr(exc, 'problem', exc)}"]) from None
+        raise RpoError(f"{path}: invalid task", [f"not valid YAML{where}: {_yaml_problem(exc)}"]) from None
     task = parse_task(raw, overrides, source=str(path))
     shape = task.object.shape
     if isinstance(shape, MeshShape) and not Path(shape.file).is_absolute():
@@ -601,6 +908,11 @@ def check_poses(task: Task) -> list[str]:
     """Problems with the start and goal poses: mesh files that cannot be read, poses off
     their surface, a goal over no surface at all."""
     problems = []
+    if isinstance(task.object.shape, MeshShape):
+        try:
+            task.object.mesh
+        except RpoError as exc:
+            return [str(exc)]
     try:
         start = task.start_pose()
     except RpoError as exc:
