@@ -74,6 +74,8 @@ def _load(task: Path, set_: list[str] | None, seed: int | None):
     from .registry import get_registry
     from .task import load_task
 
+    if seed is not None and not 0 <= seed < 2**63:
+        raise RpoError(f"--seed must be a non-negative integer below 2**63, got {seed}")
     reg = get_registry()
     t = load_task(task, set_ or [], registry=reg)
     return t, reg, (t.planner.seed if seed is None else seed)
@@ -189,6 +191,8 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
         raise RpoError(f"--executor must be local or ray, not {executor!r}")
     if samples < 1 or shard_size < 1:
         raise RpoError("--samples and --shard-size must be positive")
+    if resume:
+        _check_resumable(out_dir)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from .datagen.generate import check_size_range, generate
@@ -215,6 +219,22 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
               f"({man['attempts']} attempts) in {out_dir}/")
 
 
+def _check_resumable(out_dir: Path) -> None:
+    """``--resume`` of ``rpo datagen``: the folder, when it holds a manifest, must hold one
+    this version can continue (one RpoError naming the file otherwise)."""
+    from .datagen.format import read_manifest
+
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RpoError(f"--resume: {out_dir} is a file, not a dataset folder")
+    if not (out_dir / "manifest.json").exists():
+        return
+    man = read_manifest(out_dir)
+    missing = [k for k in ("seed", "shard_size") if k not in man]
+    missing += [f"shards.{i}.shard" for i, e in enumerate(man["shards"]) if "shard" not in e]
+    if missing:
+        raise RpoError(f"--resume: {out_dir / 'manifest.json'} was not written by rpo datagen (no {', '.join(missing[:3])})")
+
+
 @app.command()
 def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g. pull_right)."),
           model: str = typer.Option("joint_mask", help="joint_mask | indep_mask | joint_trans | pointnet"),
@@ -230,8 +250,16 @@ def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g
           loss: Optional[List[str]] = typer.Option(None, "--loss", help="Loss weight KEY=VALUE (position, orientation, mask, kl, subgoal, contact); repeatable."),
           init_from: Optional[Path] = typer.Option(None, "--init-from", help="Start from this checkpoint's weights (run folder or model card of the same variant, arms and size), e.g. fine-tune pick_place from grasp_reorient.")) -> None:
     """Train a learned sampler (GAT-CVAE or PointNet++-CVAE) on data from rpo datagen."""
+    from .datagen.format import read_manifest
     from .learning.cli import train_command
 
+    for folder in data:  # a broken manifest is one message (the folder's other checks follow in train_command)
+        if (folder / "manifest.json").is_file():
+            read_manifest(folder)
+    if init_from is not None:
+        from .learning.checkpoint import read_card
+
+        read_card(init_from)  # a missing or truncated card fails before the data are loaded
     res = train_command(skill=skill, model=model, data=data if len(data) > 1 else data[0], out=out_dir, epochs=epochs, batch_size=batch_size,
                         resume=resume, seed=seed, lr=lr, val_fraction=val_fraction, patience=patience,
                         loss_weights=loss, init_from=init_from)
