@@ -485,3 +485,19 @@ def test_truncated_model_card_for_init_from(tmp_path, capsys):
                          "--init-from", card)
     assert_one_error(code, out, err, "best.json")
     assert not (tmp_path / "run").exists()
+
+
+def test_skill_dataset_checks_the_manifest_against_the_shards(tmp_path):
+    from rpo_framework.learning.data import SkillDataset
+
+    folder = make_dataset(tmp_path / "d")
+    assert len(SkillDataset(folder)) == 12
+    man = json.loads((folder / "manifest.json").read_text())
+    man["shards"][1]["samples"] = 7
+    (folder / "manifest.json").write_text(json.dumps(man))
+    with pytest.raises(RpoError, match="shard-00001.npz: holds 6 samples, manifest.json says 7"):
+        SkillDataset(folder)
+    man["shards"][1] = dict(man["shards"][0])
+    (folder / "manifest.json").write_text(json.dumps(man))
+    with pytest.raises(RpoError, match="shard-00000.npz more than once"):
+        SkillDataset(folder)

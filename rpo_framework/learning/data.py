@@ -174,6 +174,10 @@ def _load_folder(root: Path, verify: bool) -> dict[str, Any]:
     if not source_arms or any(a not in ARMS for a in source_arms):
         raise RpoError(f"{root}: manifest has no valid 'arms' (got {source_arms!r})")
     points, T_o, T_pc, mask, obj = [], [], [], [], []
+    files = [entry["file"] for entry in manifest.get("shards", [])]
+    twice = sorted({f for f in files if files.count(f) > 1})
+    if twice:
+        raise RpoError(f"{root}: manifest.json lists shard{'s' if len(twice) > 1 else ''} {', '.join(twice)} more than once")
     for entry in manifest.get("shards", []):
         path = root / entry["file"]
         if not path.is_file():
@@ -183,6 +187,8 @@ def _load_folder(root: Path, verify: bool) -> dict[str, Any]:
         a, meta = read_shard(path)
         if list(meta.get("arms", source_arms)) != source_arms:
             raise RpoError(f"{path}: arms {meta.get('arms')} differ from the manifest's {source_arms}")
+        if "samples" in entry and int(entry["samples"]) != len(a["seed"]):
+            raise RpoError(f"{path}: holds {len(a['seed'])} samples, manifest.json says {entry['samples']}")
         if len(a["seed"]) == 0:
             continue
         points.append(a["points_ds"].astype(np.float64))
