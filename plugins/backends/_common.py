@@ -3,7 +3,8 @@
 Both simulator backends (:mod:`~rpo_plugins.backends.pybullet_backend`,
 :mod:`~rpo_plugins.backends.sapien_backend`) build on this module:
 
-* the robot description as text (:func:`urdf_text`, :func:`kinematic_urdf`);
+* the robot description as text (:func:`urdf_text`, :func:`kinematic_urdf`,
+  :func:`absolute_mesh_paths`);
 * :class:`ArmChain`, the batched damped-least-squares IK of one arm (:func:`arm_chain`; its loop is
   compiled with numba in :mod:`~rpo_plugins.backends._ik_kernel`);
 * :class:`ChainRobot`, the part of a :class:`~rpo_framework.interfaces.Robot` that needs no
@@ -29,6 +30,7 @@ import re
 import xml.etree.ElementTree as ET
 from contextlib import contextmanager
 from importlib import resources
+from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
@@ -70,6 +72,21 @@ LEG_SIZE, LEG_INSET = 0.02, 0.01
 def urdf_text() -> str:
     """The project's robot description (``rpo_framework/assets/yumi_palms.urdf``) as text."""
     return resources.files("rpo_framework").joinpath("assets", robot_config()["urdf"]).read_text()
+
+
+def absolute_mesh_paths(text: str) -> str:
+    """The robot description with its relative mesh file names (``meshes/*.obj`` beside
+    the URDF) made absolute, for a copy written elsewhere (the backends load the robot from
+    a temporary directory)."""
+    assets = Path(str(resources.files("rpo_framework").joinpath("assets")))
+
+    def absolute(m: re.Match) -> str:
+        path = assets / m.group(2)
+        if not path.is_file():
+            raise RuntimeError(f"robot description: mesh {m.group(2)!r} not found in {assets}")
+        return f'{m.group(1)}"{path.as_posix()}"'
+
+    return re.sub(r'(<mesh filename=)"(?!/|package://)([^"]+)"', absolute, text)
 
 
 def kinematic_urdf(text: str) -> str:

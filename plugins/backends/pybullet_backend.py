@@ -63,6 +63,7 @@ from ._common import (  # noqa: F401  (constants re-exported for callers of this
     TRACK_TOL,
     ArmChain,
     ChainRobot,
+    absolute_mesh_paths,
     arm_chain,
     box_surface_geometry,
     check_trajectory,
@@ -198,7 +199,11 @@ class _World:
         # ---------------------------------------------------------------- robot
         text = _urdf_text()
         urdf = tmpdir / ("yumi_palms_kinematic.urdf" if kinematic else "yumi_palms.urdf")
-        urdf.write_text(_kinematic_urdf(text) if kinematic else text)
+        urdf.write_text(absolute_mesh_paths(_kinematic_urdf(text) if kinematic else text))
+        # Each arm link's and body slab's mesh is loaded as one convex hull (pybullet's default
+        # for a URDF mesh collision: no VHACD, no concave trimesh; GJK/EPA contacts, with
+        # bullet's 1 mm hull margin on top of the meshes' padding). URDF_INITIALIZE_SAT_FEATURES
+        # is left out: it made the collision query 1.5x and execution 1.6x slower.
         self.robot = pb.loadURDF(str(urdf), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
                                  flags=pb.URDF_USE_SELF_COLLISION, physicsClientId=c)
         self.joint_index: dict[str, int] = {}

@@ -87,6 +87,7 @@ from ._common import (
     SETTLE_TOL,
     TRACK_TOL,
     ChainRobot,
+    absolute_mesh_paths,
     box_surface_geometry,
     check_trajectory,
     execution_targets,
@@ -283,7 +284,8 @@ class _Scene:
         if not self.render:
             text = _strip_visuals(text)
         urdf = tmpdir / ("yumi_palms_kinematic.urdf" if kinematic else f"yumi_palms_{self.serial}.urdf")
-        urdf.write_text(text)
+        # Mesh collisions (the arm links, the body slabs) become one PhysX convex mesh each.
+        urdf.write_text(absolute_mesh_paths(text))
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
         loader.set_material(ROBOT_FRICTION, ROBOT_FRICTION, RESTITUTION)

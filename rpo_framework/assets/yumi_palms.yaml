@@ -25,13 +25,16 @@ links:
   table: table_top
 
 # Self-collision: pairs of links of one arm (links 1..7, palm, gel in chain order) that
-# are at most this many joints apart are never checked (their primitive boxes overlap by
-# construction), nor are these pairs (the shoulders' boxes overlap at most configurations;
-# the second links sit inside the shoulders' housing).
+# are at most this many joints apart are never checked (their padded hulls overlap around
+# the joints between them), nor are these pairs of physically adjacent links: the first
+# links sit on the shoulder housings of the body (their hulls overlap it by ~1 cm at every
+# configuration) and the second links turn against them (up to ~1 cm at some). The two
+# first links' hulls never meet within the joint limits, so that pair is checked.
 self_collision:
   skip_chain_distance: 3
   skip_pairs:
-    - [yumi_link_1_l, yumi_link_1_r]
+    - [yumi_body, yumi_link_1_l]
+    - [yumi_body, yumi_link_1_r]
     - [yumi_body, yumi_link_2_l]
     - [yumi_body, yumi_link_2_r]
 
