@@ -94,6 +94,13 @@ MALFORMED = [
     ("width_text", {**BASE, "perception": {"width": "wide"}}, "perception.width"),
     ("bad_yaml", "name: t\nobject: [unclosed\n", "not valid YAML (line"),
     ("top_level_list", "- 1\n- 2\n", "expected a mapping"),
+    ("size_nan", edit(object__shape__size=[float("nan"), 0.06, 0.07]), "object.shape.size: expected 3 finite"),
+    ("box_100m", edit(object__shape__size=[100, 0.06, 0.07]), "object.shape.size: each side must be within [0.005, 0.6] m"),
+    ("timeout_inf", {**BASE, "planner": {"timeout_s": float("inf")}}, "planner.timeout_s: Input should be a finite number"),
+    ("xy_far", edit(object__start={"surface": "table", "xy": [50.0, 0.0]}), "object.start.xy: each coordinate"),
+    ("setting_nan", {**BASE, "skill_settings": {"planar": {"step": float("nan")}}},
+     "skill_settings: planar.step: not a finite number"),
+    ("duplicate_key", "name: t\nname: u\n", "duplicate key 'name'"),
 ]
 
 
@@ -183,3 +190,23 @@ def test_goal_poses_include_the_shapes_symmetries():
     for S in shape_symmetries(task.object.shape):
         moved = corners @ S[:3, :3].T
         assert {tuple(np.round(c, 9)) for c in moved} == {tuple(np.round(c, 9)) for c in corners}
+
+
+def test_yaml_loading_is_bounded():
+    from rpo_framework.task import MAX_YAML_DEPTH, MAX_YAML_NODES, safe_load_yaml
+
+    assert safe_load_yaml("a: &x [1, 2]\nb: *x\n") == {"a": [1, 2], "b": [1, 2]}
+    assert safe_load_yaml("[" * (MAX_YAML_DEPTH - 1) + "]" * (MAX_YAML_DEPTH - 1)) is not None
+    with pytest.raises(yaml.YAMLError, match="nested deeper"):
+        safe_load_yaml("[" * (MAX_YAML_DEPTH + 1) + "]" * (MAX_YAML_DEPTH + 1))
+    # aliases do not nest deeper than the limit either
+    with pytest.raises(yaml.YAMLError, match="nested deeper"):
+        safe_load_yaml("a: &a " + "[" * 40 + "]" * 40 + "\nb: " + "[" * 40 + "*a" + "]" * 40)
+    width = int(np.ceil(MAX_YAML_NODES ** 0.25)) + 1  # four levels of `width` aliases: more than the cap
+    doc = "a0: &a0 [" + ", ".join(["x"] * width) + "]\n" + "".join(
+        f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * width) + "]\n" for i in range(1, 4))
+    with pytest.raises(yaml.YAMLError, match="anchors and aliases"):
+        safe_load_yaml(doc)
+    with pytest.raises(yaml.YAMLError, match="refers to a value that contains it"):
+        safe_load_yaml("&r {a: *r}")
+    assert safe_load_yaml("base: &b {x: 1}\nderived: {<<: *b, y: 2}") == {"base": {"x": 1}, "derived": {"x": 1, "y": 2}}
