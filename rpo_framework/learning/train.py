@@ -6,8 +6,8 @@ a dataset folder of ``rpo datagen``. The samples are split by object
 generalisation to unseen objects. A run folder holds:
 
 ==========================  ==============================================================
-``best.{pt,safetensors}``   weights with the lowest validation loss, and ``best.json``
-``last.{pt,safetensors}``   weights after the latest epoch, and ``last.json``
+``best.safetensors``        weights with the lowest validation loss, and ``best.json``
+``last.safetensors``        weights after the latest epoch, and ``last.json``
 ``last.state.pt``           optimizer state, history and generator state for ``--resume``
 ``history.csv``             per-epoch loss terms (train and validation) and seconds
 ``loss.png``                the loss curves

@@ -9,6 +9,7 @@ import torch
 
 from learning_synthetic import TINY_GAT, make_dataset
 from rpo_framework.errors import RpoError
+from rpo_framework.learning.checkpoint import read_weights
 from rpo_framework.geometry import centered_features, pose_error, transform_points
 from rpo_framework.datagen.format import iter_samples, shard_paths
 from rpo_framework.learning.cli import train_command
@@ -184,8 +185,8 @@ def test_train_writes_checkpoints_curves_and_resumes(pull_data, tmp_path):
     straight = tmp_path / "straight"
     train("pull_right", "joint_mask", pull_data, straight, epochs=3, batch_size=16, val_fraction=0.2,
           patience=None, seed=0, progress=False, model_options=TINY_GAT, num_threads=1)
-    a = torch.load(out / "last.pt", weights_only=True)
-    b = torch.load(straight / "last.pt", weights_only=True)
+    a = read_weights(out / "last.safetensors")
+    b = read_weights(straight / "last.safetensors")
     assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
 
 
@@ -225,8 +226,8 @@ def test_init_from_starts_a_new_run_from_another_checkpoint(pull_data, grasp_dat
     out = tmp_path / "ft"
     train("grasp_reorient", "joint_mask", grasp_data, out, epochs=1, batch_size=16, lr=1e-12, val_fraction=0.2,
           patience=None, progress=False, model_options=TINY_GAT, num_threads=1, init_from=src)
-    a = torch.load(src / "best.pt", weights_only=True)
-    b = torch.load(out / "last.pt", weights_only=True)
+    a = read_weights(src / "best.safetensors")
+    b = read_weights(out / "last.safetensors")
     assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
     card = json.loads((out / "last.json").read_text())
     assert card["training"]["init_from"]["skill"] == "grasp_reorient"
