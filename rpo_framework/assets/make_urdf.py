@@ -30,18 +30,21 @@ cameras see the same robot). The backends load each mesh as one convex shape. Th
 is ``mpalms_top`` + ``mpalms_body`` + a backing plate behind the gel (filling
 ``mpalms_all_coarse`` above the body), the gel pad is ``mpalms_gel``: boxes of the facts.
 
-Padding. Every hull is grown by ``PADDING`` = 5 mm before it is written: each vertex moves
-outwards by ``PADDING * m`` with ``n . m >= 1`` for the normal ``n`` of every hull face at
-that vertex, so every support value grows by at least ``PADDING`` and the padded hull
-contains the hull's Minkowski sum with a 5 mm ball (up to ~2x more at the sharpest
-corners; same vertex count, which keeps the collision query fast). Why 5 mm: the given
-hulls are 48 (body slabs: 40) vertices picked from the full hulls and keep only 91-98 % of
-their volume, i.e. they lie up to a few millimetres inside the coarse meshes, which
-themselves only approximate the real shells; 5 mm makes the model conservative against
-that and against the few millimetres of tracking error of the arms, while costing far less
-reach than the old axis-aligned boxes of ``link_extents`` (1.8-2.6x a link hull's volume)
-and the old solid body block up to 16 cm. Two padded shapes that merely touch are
-1 cm apart in reality. The palms and gel pads are not padded: they are meant to touch.
+Padding. Every hull is grown by ``PADDING`` = 5 mm before it is written
+(:func:`padded_hull`): each vertex moves outwards by ``PADDING * m``, ``m`` the shortest
+vector with ``n . m >= 1`` for the normal ``n`` of every hull face at that vertex (a knife
+edge of a thin body slab, where ``m`` would be long, is replaced by a small ball cover
+instead), so the hull grows by at least 5 mm in every direction and by at most 10 mm at
+the sharpest corners; the link meshes keep their 48 vertices, the slabs have at most 93,
+which keeps the collision query fast. Why 5 mm: the given hulls are 48 (body slabs: 40)
+vertices picked from the full hulls and keep only 91-98 % of their volume, i.e. they lie
+up to a few millimetres inside the coarse meshes, which themselves only approximate the
+real shells; 5 mm makes the model conservative against that and against the few
+millimetres of tracking error of the arms, while costing far less reach than the old
+axis-aligned boxes of ``link_extents`` (1.8-2.6x a link hull's volume) and the old solid
+body block up to 16 cm above the table. Two links reported touching are thus up to 1 cm
+apart in reality, a link touching the table or a surface up to 5 mm. The palms and gel
+pads are not padded: they are meant to touch.
 
 Masses are plausible guesses for a YuMi (about 8 kg per arm); inertias are those of solid
 boxes of the link's extents (unchanged by the collision meshes).
