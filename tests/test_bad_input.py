@@ -501,3 +501,14 @@ def test_skill_dataset_checks_the_manifest_against_the_shards(tmp_path):
     (folder / "manifest.json").write_text(json.dumps(man))
     with pytest.raises(RpoError, match="shard-00000.npz more than once"):
         SkillDataset(folder)
+
+
+def test_truncated_model_card_named_by_a_task(tmp_path, capsys):
+    """``rpo plan`` of a task whose learned sampler is given a truncated card: the sampler
+    loads it while planning, and the RpoError ends the command with exit 2 and clean stdout."""
+    card = tmp_path / "best.json"
+    card.write_text('{"format": "rpo-model-card", "model": {"variant": "joint_')
+    code, out, err = cli(capsys, "plan", ROOT / "tasks" / "grasp_pull.yaml", "--json", "--out", tmp_path / "run",
+                         "--set", f"samplers.settings.gat_cvae.checkpoints={{grasp_reorient: {card}, pull_right: {card}}}")
+    assert code == 2 and "Traceback" not in err and out == "", (out, err[-2000:])
+    assert err.startswith(f"error: {card}") and err.count("error: ") == 1, err
