@@ -775,23 +775,26 @@ def safe_load_yaml(text: str) -> Any:
         loader.dispose()
 
 
-def _read_task_text(path: Path) -> str:
-    """The text of a task file: a regular UTF-8 file of at most :data:`MAX_TASK_BYTES`."""
-    _check_regular_file(path, MAX_TASK_BYTES, "task file", missing=f"task file not found: {path}")
+def read_text_file(path: Path, what: str = "task file", max_bytes: int = MAX_TASK_BYTES) -> str:
+    """The text of a user's file (``what`` names it in messages): a regular UTF-8 file of
+    at most ``max_bytes``; anything else is one :class:`RpoError` (binary data, not UTF-8,
+    a directory, unreadable, too large)."""
+    path = Path(path)
+    _check_regular_file(path, max_bytes, what, missing=f"{what} not found: {path}")
     try:
         with open(path, "rb") as f:
-            data = f.read(MAX_TASK_BYTES + 1)
+            data = f.read(max_bytes + 1)
     except OSError as exc:
-        raise RpoError(f"task file {path}: cannot be read ({_os_reason(exc)})") from None
-    if len(data) > MAX_TASK_BYTES:
-        raise RpoError(f"task file {path} is too large (at most {MAX_TASK_BYTES / 2**20:g} MiB)")
+        raise RpoError(f"{what} {path}: cannot be read ({_os_reason(exc)})") from None
+    if len(data) > max_bytes:
+        raise RpoError(f"{what} {path} is too large (at most {max_bytes / 2**20:g} MiB)")
     if b"\x00" in data:
-        raise RpoError(f"{path}: not a task file (binary data; a task is a YAML text file)")
+        raise RpoError(f"{path}: not a {what} (binary data; expected YAML text)")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise RpoError(f"{path}: not a task file (not UTF-8 text: byte 0x{data[exc.start]:02x} at offset "
-                       f"{exc.start}; a task is a YAML text file)") from None
+        raise RpoError(f"{path}: not a {what} (not UTF-8 text: byte 0x{data[exc.start]:02x} at offset "
+                       f"{exc.start}; expected YAML text)") from None
 
 
 def _format_loc(loc: tuple) -> str:
@@ -882,7 +885,7 @@ def load_task(path: str | Path, overrides: Iterable[str] = (), registry: Any = N
     Mesh paths are resolved relative to the task file.
     """
     path = Path(path)
-    text = _read_task_text(path)
+    text = read_text_file(path)
     try:
         raw = safe_load_yaml(text)
     except yaml.YAMLError as exc:
