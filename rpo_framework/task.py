@@ -145,7 +145,6 @@ def _finite_settings(v: Any) -> Any:
     return v
 
 
-_Metres = Annotated[float, Field(ge=-POSITION_LIMIT, le=POSITION_LIMIT)]
 _Degrees = Annotated[float, Field(ge=-ANGLE_LIMIT_DEG, le=ANGLE_LIMIT_DEG)]
 _Seconds = Annotated[float, Field(gt=0, le=MAX_TIMEOUT_S)]
 _POS = dict(limit=POSITION_LIMIT, what="each coordinate", unit="m")
