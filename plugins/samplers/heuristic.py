@@ -5,7 +5,9 @@ Uniform Sampler Heuristics"), working on any segmented cloud.
   is within ``top_normal_deg`` of +z, the palm facing down with a random in-plane angle; a
   push contact is a point on a side face (normal near horizontal), the palm facing it with
   its front pointing down. The subgoal is a random SE(2) move about the cloud's centroid
-  that keeps the object on its surface (a push moves the object away from the palm).
+  that keeps the object on its surface (a push moves the object away from the palm): a
+  pull's target is absolute, the centroid anywhere in ``workspace`` on the surface, turned
+  by any yaw (``max_rotation_deg``, default the full circle).
 * two-palm skills with planar subgoals (e.g. a lift-and-turn): antipodal contacts as
   below on the faces that are neither down nor up, and a random SE(2) move.
 * grasp-reorient / pick-place: normals and planes are estimated *once per observed object*
@@ -13,10 +15,15 @@ Uniform Sampler Heuristics"), working on any segmented cloud.
   and ``T_o`` solved by registering it onto the target surface's cloud with ICP, starting
   from the rotation that turns the plane's normal down and a sampled planar position (a
   single plane cannot fix in-plane sliding, so the planar translation of the result is the
-  sampled one). The plane used and its opposite are dropped, and points below a height
-  threshold; antipodal point pairs are sampled on what remains, palms aligned to the
-  normals, with an in-plane angle that keeps the palm's front pointing down (wrist off the
-  table).
+  sampled one). The face the object rests on is never seen (the cameras look down at the
+  table), so it is the unseen face at the bottom: a side plane put down is a 90 degree
+  turn, the top plane (opposite the resting face) a 180 degree flip about the grasp axis
+  (drawn with weight ``flip_weight`` against 1 for each side plane). The plane put down and
+  its opposite are dropped, and points below a height threshold; antipodal point pairs are
+  sampled on what remains (either side pair alike with ``grasp_axis_power`` 0), palms
+  aligned to the normals, each with an in-plane angle from ``palm_angles`` equal steps of
+  the full circle that keeps the palm clear of the surfaces at the start and the goal;
+  FeasibleMotion decides the rest.
 * Clouds that planes do not explain (cylinders, bottles) are replaced by their oriented
   bounding box, as in the paper.
 
@@ -38,8 +45,10 @@ from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, 
 from rpo_framework.palm import lowest_palm_z, palm_frame
 
 _SETTINGS = {
-    "max_translation": 0.15,  # m, planar subgoals
-    "max_rotation_deg": 60.0,  # planar subgoals
+    "max_translation": 0.15,  # m, push subgoals (and pulls with pull_target "relative")
+    "pull_target": "absolute",  # pulls: "absolute" (anywhere in workspace) or "relative" (max_translation)
+    "workspace": [[0.22, 0.55], [-0.35, 0.35]],  # x and y ranges of absolute pull targets
+    "max_rotation_deg": 180.0,  # planar subgoals: largest yaw (180: the full circle)
     "edge_margin": 0.08,  # m, keep the moved centroid this far inside the surface
     "top_normal_deg": 20.0,
     "pull_heading_deg": 90.0,  # spread of the pulling palm's front about the arm's heading
@@ -47,14 +56,19 @@ _SETTINGS = {
     "min_contact_height": 0.015,  # m above the surface for grasp contacts
     "antipodal_deg": 15.0,
     "grasp_attempts": 60,  # antipodal pairs tried per proposal
-    "grasp_axis_power": 4.0,  # grasp axis drawn with weight |axis . y|^power
+    "grasp_axis_power": 0.0,  # grasp axis drawn with weight |axis . y|^power (0: either pair alike)
+    "flip_weight": 1.0,  # grasp-reorient: weight of the 180 degree flip against 1 per side face
     "antipodal_line_dist": 0.01,
-    "palm_front_max_deg": 55.0,  # palm front within this angle of straight down, at start and goal
+    "palm_angles": 24,  # in-plane palm angles tried per contact pair, equal steps of the full circle
     "palm_clearance": 0.005,  # m, lowest palm corner above the surface at start and goal
     "place_yaw_deg": 30.0,  # random yaw added to a placement (palms stay on their side)
     "place_radius": 0.08,  # m, grasp-reorient: where to put the object relative to now
     "plane_fit_min": 0.85,  # fraction of points planes must explain, else use the OBB
 }
+
+
+#: |normal z| above which a plane faces up (the top) or down, not sideways.
+_UP = 0.7
 
 
 def _in_plane_direction(normal: np.ndarray, rng: np.random.Generator, max_deg: float) -> np.ndarray:
@@ -68,22 +82,15 @@ def _in_plane_direction(normal: np.ndarray, rng: np.random.Generator, max_deg: f
     return rotation_about(normal, ang) @ d
 
 
-def _front_down_both(axis: np.ndarray, R_o: np.ndarray, rng: np.random.Generator, max_deg: float) -> np.ndarray | None:
-    """A palm front orthogonal to ``axis`` within ``max_deg`` of straight down both now and
-    after the rotation ``R_o`` (or ``None`` if no such direction exists)."""
-    down = np.array([0.0, 0.0, -1.0])
-    d0 = down - axis * (down @ axis)
-    d1 = R_o.T @ down
-    d1 = d1 - axis * (d1 @ axis)
-    if np.linalg.norm(d0) < 1e-6 or np.linalg.norm(d1) < 1e-6:
-        return None
-    d0, d1 = d0 / np.linalg.norm(d0), d1 / np.linalg.norm(d1)
-    gap = np.degrees(np.arccos(np.clip(d0 @ d1, -1, 1)))
-    slack = max_deg - gap / 2
-    if slack < 0 or np.linalg.norm(d0 + d1) < 1e-6:
-        return None
-    b = (d0 + d1) / np.linalg.norm(d0 + d1)
-    return rotation_about(axis, np.radians(rng.uniform(-slack, slack))) @ b
+def _in_plane_directions(normal: np.ndarray, rng: np.random.Generator, m: int) -> np.ndarray:
+    """``m`` unit vectors orthogonal to ``normal``, equal steps of the full circle at a random
+    phase, in random order."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(normal, a)
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    ang = rng.uniform(0, 2 * np.pi / m) + 2 * np.pi * rng.permutation(m) / m
+    return np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v
 
 
 class HeuristicSampler(Sampler):
@@ -173,14 +180,17 @@ class HeuristicSampler(Sampler):
         """A random SE(2) move about the centroid ``c`` that keeps it on ``surf``; with a
         ``push_dir`` the move goes that way (a palm can push, not pull, an object)."""
         s, rng = self.settings, ctx.rng
+        (x0, x1), (y0, y1) = s["workspace"]
         for _ in range(20):
             th = np.radians(rng.uniform(-s["max_rotation_deg"], s["max_rotation_deg"]))
-            if push_dir is None:
+            if push_dir is None and s["pull_target"] == "absolute":
+                d = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)]) - c[:2]
+            elif push_dir is None:
                 d = rng.uniform(-s["max_translation"], s["max_translation"], 2)
             else:
                 side = np.array([-push_dir[1], push_dir[0]])
                 d = push_dir * rng.uniform(0.02, s["max_translation"]) + side * rng.uniform(-0.03, 0.03)
-                th *= 0.3
+                th = np.radians(rng.uniform(-1, 1) * min(s["max_rotation_deg"], 18.0))
             if surf.contains_xy(c[:2] + d, margin=s["edge_margin"]):
                 break
         else:
@@ -197,6 +207,7 @@ class HeuristicSampler(Sampler):
         surf_name = ctx.target_surface or cloud.surface or "table"
         surf = self._surface(ctx, surf_name)
         target_pts = ctx.surface_points.get(surf_name)
+        R, flip = None, False  # a flip's rotation, drawn about its grasp axis
         if ctx.fixed_subgoal is not None:
             T_o = ctx.fixed_subgoal
             down = transform_vectors(T_o, np.array([pl.normal for pl in planes]))
@@ -212,12 +223,19 @@ class HeuristicSampler(Sampler):
                 # keep the face that is down now, move it onto another surface
                 k = int(np.argmin([pl.normal[2] for pl in planes]))
             else:
-                current = int(np.argmin([pl.normal[2] for pl in planes]))
-                choices = [i for i in range(len(planes)) if i != current]
-                if not choices:
+                k = self._face_to_put_down(planes, rng)
+                if k is None:
                     return None
-                k = int(rng.choice(choices))
-            T_o = self._register_plane(pts, planes[k], surf, target_pts, cloud, ctx)
+            flip = planes[k].normal[2] > _UP
+            if flip:  # half a turn about a grasp axis: draw the axis (a side pair) first
+                sides = [a for a in range(len(planes)) if abs(planes[a].normal[2]) <= _UP
+                         and opposite_plane(planes, a) is not None]
+                if not sides:
+                    return None
+                w = np.array([abs(planes[a].normal[1]) ** s["grasp_axis_power"] + 1e-3 for a in sides])
+                flip_axis = sides[rng.choice(len(sides), p=w / w.sum())]
+                R = rotation_about(planes[flip_axis].normal, np.pi)
+            T_o = self._register_plane(pts, planes[k], surf, target_pts, cloud, ctx, R=R)
             if T_o is None:
                 return None
         # contacts: drop the registration plane, its opposite and low points; antipodal
@@ -229,6 +247,10 @@ class HeuristicSampler(Sampler):
         for a in range(len(planes)):
             b = opposite_plane(planes, a)
             if a in (k, j) or b is None or b in (k, j):
+                continue
+            if abs(planes[a].normal[2]) > _UP:  # squeezing the top and bottom lifts nothing
+                continue
+            if R is not None and a not in (flip_axis, opposite_plane(planes, flip_axis)):
                 continue
             ia, ib = planes[a].indices[high[planes[a].indices]], planes[b].indices[high[planes[b].indices]]
             if ia.size and ib.size:
@@ -250,24 +272,44 @@ class HeuristicSampler(Sampler):
             p2 = pts[rng.choice(near)]
             left_first = axis[1] >= 0  # the left arm is on the +y side of the robot
             pl, nl, pr, nr = (p1, axis, p2, -axis) if left_first else (p2, -axis, p1, axis)
-            for _ in range(5):
-                # the palm front points down at the start and after T_o (wrist off the table)
-                front = _front_down_both(axis, T_o[:3, :3], rng, s["palm_front_max_deg"])
-                if front is None:
-                    break
-                T_pc = {"left": make_transform(palm_frame(nl, front), pl), "right": make_transform(palm_frame(nr, front), pr)}
-                if all(lowest_palm_z(T) > from_z + s["palm_clearance"] and
-                       lowest_palm_z(T_o @ T) > surf.top_z + s["palm_clearance"] for T in T_pc.values()):
-                    return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name, info={"plane": k})
+            T_pc = {}
+            for arm, p, nrm in (("left", pl, nl), ("right", pr, nr)):
+                # each palm's in-plane angle from a grid over the full circle (random phase and
+                # order); the first whose palm clears the surfaces at the start and the goal
+                for front in _in_plane_directions(nrm, rng, int(s["palm_angles"])):
+                    T = make_transform(palm_frame(nrm, front), p)
+                    if lowest_palm_z(T) > from_z + s["palm_clearance"] and \
+                            lowest_palm_z(T_o @ T) > surf.top_z + s["palm_clearance"]:
+                        T_pc[arm] = T
+                        break
+            if len(T_pc) == 2:
+                return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name,
+                                   info={"plane": k, "turn_deg": 180 if flip else 90})
         return None
 
-    def _register_plane(self, pts, plane: Plane, surf, target_pts, cloud: CloudState, ctx: SampleContext):
-        """T_o that puts ``plane`` face down on ``surf``: analytic start, refined by ICP of the
+    def _face_to_put_down(self, planes: list[Plane], rng: np.random.Generator) -> int | None:
+        """A plane of the cloud to put face down: a side plane (a 90 degree turn, weight 1
+        each) or the top one (a flip, ``flip_weight``). The face the object rests on is not
+        a choice: no camera sees it, and a plane facing down (a cloud that shows it) is
+        skipped too."""
+        choices = [i for i, pl in enumerate(planes) if pl.normal[2] >= -_UP]
+        if not choices:
+            return None
+        w = np.array([self.settings["flip_weight"] if planes[i].normal[2] > _UP else 1.0 for i in choices])
+        if w.sum() <= 0:
+            return None
+        return int(choices[rng.choice(len(choices), p=w / w.sum())])
+
+    def _register_plane(self, pts, plane: Plane, surf, target_pts, cloud: CloudState, ctx: SampleContext,
+                        R: np.ndarray | None = None):
+        """T_o that puts ``plane`` face down on ``surf``: analytic start (the rotation ``R``, by
+        default the shortest one turning the plane's normal down), refined by ICP of the
         plane's points onto the surface cloud; the planar position is the sampled one."""
         s, rng = self.settings, ctx.rng
         c = pts.mean(0)
         # rotation turning the plane normal to -z, then a random yaw
-        R = rotation_between(plane.normal, [0.0, 0.0, -1.0])
+        if R is None:
+            R = rotation_between(plane.normal, [0.0, 0.0, -1.0])
         R = rotation_about([0, 0, 1], np.radians(rng.uniform(-1, 1) * s["place_yaw_deg"])) @ R
         if ctx.target_surface and ctx.target_surface != cloud.surface:
             top = surf.top_frame()

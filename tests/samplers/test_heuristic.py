@@ -112,3 +112,70 @@ def test_two_palm_planar_skill_gets_antipodal_side_contacts_and_planar_subgoal()
         assert L[:3, 1] @ R[:3, 1] < -0.95 and abs(L[2, 1]) < 0.2  # side faces, facing each other
         np.testing.assert_allclose(p.T_o[2, :3], [0, 0, 1], atol=1e-9)
         assert p.T_o[2, 3] == pytest.approx(0)
+
+
+def seen_cloud(size, **kw):
+    """A box cloud as the corner cameras see it: the face on the table is missing."""
+    pts = box_cloud(size=size, **kw)
+    return pts[pts[:, 2] > pts[:, 2].min() + 0.001]
+
+
+def face_put_down(T_o):
+    """The body-fixed direction (world frame at the start) that ``T_o`` turns to face down."""
+    return T_o[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+
+
+def test_a_quarter_turn_puts_a_side_face_down_and_every_side_is_proposed():
+    """The resting face is unseen: no side plane may be mistaken for it (which left one side
+    face out), and the top face, opposite the resting one, is never a 90 degree turn."""
+    skill = FakeSkill("grasp_reorient", ("left", "right"), "SE3")
+    pts = seen_cloud((0.06, 0.08, 0.05))
+    out = HeuristicSampler().sample(state(pts), skill, ctx(3), 80)
+    assert len(out) >= 60
+    downs = set()
+    for p in out:
+        d = face_put_down(p.T_o)
+        if p.info["turn_deg"] == 90:
+            assert abs(d[2]) < 0.2, "a 90 degree turn must put a side face down"
+        assert d[2] < 0.8, "the face the object rests on stays down: no reorientation"
+        downs.add(tuple(np.round(d[:2], 1)))
+    assert len(downs) == 4  # each of the four side faces
+
+
+def test_a_flip_puts_the_top_face_down_about_the_grasp_axis():
+    skill = FakeSkill("grasp_reorient", ("left", "right"), "SE3")
+    pts = seen_cloud((0.06, 0.08, 0.095))  # tall enough for the 6.6 cm palm at both ends
+    out = HeuristicSampler(flip_weight=100.0).sample(state(pts), skill, ctx(4), 10)
+    flips = [p for p in out if p.info["turn_deg"] == 180]
+    assert len(flips) >= 8
+    for p in flips:
+        np.testing.assert_allclose(face_put_down(p.T_o), [0, 0, 1], atol=0.05)
+        axis = p.T_pc["left"][:3, 1]  # the palms' normal: the flip turns about it (then a yaw)
+        assert abs(axis[2]) < 0.05 and abs((p.T_o[:3, :3] @ axis)[2]) < 0.05
+        for T in p.T_pc.values():
+            assert T[2, 3] > 0.1 and (p.T_o @ T)[2, 3] > 0.1
+    # a 5 cm box cannot be flipped: the palm, 6.6 cm wide, would go into the table at one end
+    low = HeuristicSampler(flip_weight=100.0).sample(state(seen_cloud((0.06, 0.08, 0.05))), skill, ctx(4), 10)
+    assert all(p.info["turn_deg"] == 90 for p in low)
+
+
+def test_palm_angles_cover_the_full_circle():
+    skill = FakeSkill("grasp_reorient", ("left", "right"), "SE3")
+    out = HeuristicSampler().sample(state(seen_cloud((0.07, 0.08, 0.09))), skill, ctx(5), 80)
+    fronts = np.array([p.T_pc["left"][:3, 2] for p in out])
+    # no cone about straight down (the old one kept fronts within 55 degrees of it); a front
+    # pointing up is still impossible: the palm body behind the tip would go into the table
+    assert (fronts[:, 2] > -0.3).any() and (fronts[:, 2] < -0.9).any()
+    horizontal = fronts[np.abs(fronts[:, 2]) < 0.3]
+    assert np.ptp(np.degrees(np.arctan2(horizontal[:, 1], horizontal[:, 0]))) > 90
+
+
+def test_pull_targets_are_absolute_with_any_yaw():
+    skill = FakeSkill("pull_right", ("right",), "SE2")
+    out = HeuristicSampler().sample(state(box_cloud()), skill, ctx(6), 200)
+    yaws = np.degrees([np.arctan2(p.T_o[1, 0], p.T_o[0, 0]) for p in out])
+    assert yaws.min() < -150 and yaws.max() > 150
+    pts = box_cloud()
+    moved = np.array([transform_points(p.T_o, pts).mean(0)[:2] for p in out])
+    assert np.linalg.norm(moved - pts.mean(0)[:2], axis=1).max() > 0.2  # beyond the old 15 cm
+    assert moved[:, 0].min() >= 0.22 - 1e-9 and moved[:, 0].max() <= 0.55 + 1e-9
