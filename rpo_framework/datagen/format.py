@@ -34,6 +34,7 @@ key                           shape / dtype      meaning
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 from dataclasses import dataclass, field
@@ -68,7 +69,12 @@ class Sample:
 
 def write_shard(path: Path, samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, Any]) -> str:
     """Write ``samples`` atomically to ``path`` (.npz); returns the file's sha256."""
-    path = Path(path)
+    return write_bytes(path, shard_bytes(samples, arms, meta))
+
+
+def shard_bytes(samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, Any]) -> bytes:
+    """The bytes of the ``.npz`` shard file of ``samples`` (what :func:`write_shard` writes;
+    a Ray worker returns them to the driver, which writes them with :func:`write_bytes`)."""
     S = len(samples)
     dense = [np.asarray(s.points, np.float32) for s in samples]
     offsets = np.concatenate([[0], np.cumsum([len(d) for d in dense])]).astype(np.int64)
@@ -100,12 +106,25 @@ def write_shard(path: Path, samples: Sequence[Sample], arms: Sequence[str], meta
         "seed": np.array([s.seed for s in samples], np.int64),
         "meta": np.array(json.dumps({**meta, "arms": list(arms), "format_version": FORMAT_VERSION})),
     }
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def write_bytes(path: Path, data: bytes) -> str:
+    """Write ``data`` atomically to ``path`` (a temporary name, fsync, rename: the file
+    exists whole or not at all); returns the sha256 of the file as written."""
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return sha256_of(path)
 
 
