@@ -17,6 +17,7 @@ interrupted run resumed (``resume=True``) gives the same samples as an uninterru
 
 from __future__ import annotations
 
+import hashlib
 import os
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -30,7 +31,7 @@ from .. import __version__
 from ..errors import RpoError
 from ..geometry import FACE_DOWN_RPY, invert, pose_error, transform_points
 from ..interfaces import CloudState, SampleContext
-from .format import MASK_THRESHOLD, Sample, read_manifest, sha256_of, write_manifest, write_shard
+from .format import MASK_THRESHOLD, Sample, read_manifest, sha256_of, shard_bytes, write_bytes, write_manifest
 
 #: Side lengths (m) of the random training cuboids (the default of ``--size-range``).
 SIZE_RANGE = (0.05, 0.10)
@@ -51,6 +52,15 @@ PROPOSALS_PER_ATTEMPT = {"grasp_reorient": 20}
 #: off) and transit moves run at 2 rad/s, which only shortens the free-space motion.
 SKILL_SETTINGS = {"return_home": False, "transit_speed": 2.0}
 SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
+
+#: Ray executor: how often a shard is retried when its worker process dies (or its node
+#: is lost) or it raises one of :data:`RAY_RETRY_EXCEPTIONS`; other errors are not
+#: retried (a shard is deterministic, it would fail the same way again).
+RAY_RETRIES = 3
+RAY_RETRY_EXCEPTIONS = (OSError, MemoryError)
+#: Left out of the packages shipped to Ray workers (only packages are shipped, never the
+#: checkout around them: models/, data/, runs/ stay on the driver).
+RAY_EXCLUDES = ["__pycache__", "*.pyc", "*.pyo", ".git", "*.egg-info"]
 
 
 @dataclass
@@ -174,10 +184,15 @@ def shard_seeds(seed: int, shard: int, n: int) -> list[int]:
     return [int(x) for x in ss.generate_state(n, dtype=np.uint32)]
 
 
-def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str, backend: str = "pybullet",
+def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str | None, backend: str = "pybullet",
                size_range: tuple[float, float] = SIZE_RANGE, oracle_settings: dict[str, Any] | None = None,
-               max_attempts_factor: int = 30, progress_queue: Any = None) -> dict[str, Any]:
-    """Generate and atomically write shard ``shard``; returns its manifest entry."""
+               max_attempts_factor: int = 30, progress_queue: Any = None,
+               code_version: str | None = None) -> dict[str, Any]:
+    """Generate shard ``shard`` and write it atomically into ``out_dir``; returns its
+    manifest entry. With ``out_dir=None`` nothing is written: the entry carries the
+    shard file's bytes under ``"data"`` (and their sha256), for the caller to write
+    (a Ray worker hands them back to the driver). ``code_version`` (default: this
+    installation's) is recorded in the shard's meta."""
     from ..registry import get_registry
 
     reg = get_registry()
@@ -202,21 +217,30 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str,
             if len(kept) >= shard_size:
                 break
     name = f"shard-{shard:05d}.npz"
-    meta = {"skill": skill, "code_version": __version__, "mask_threshold": MASK_THRESHOLD, "shard": shard,
-            "skill_settings": SKILL_SETTINGS, "size_range": list(size_range),
+    meta = {"skill": skill, "code_version": code_version or __version__, "mask_threshold": MASK_THRESHOLD,
+            "shard": shard, "skill_settings": SKILL_SETTINGS, "size_range": list(size_range),
             "oracle_settings": dict(oracle_settings or {}),
             "seed": seed, "attempt_seeds": used, "stats": stats.as_dict()}
-    digest = write_shard(Path(out_dir) / name, kept, arms, meta)
-    return {"file": name, "shard": shard, "samples": len(kept), "sha256": digest, "stats": stats.as_dict(),
-            "objects": sorted({s.object_id for s in kept})}
+    entry = {"file": name, "shard": shard, "samples": len(kept), "stats": stats.as_dict(),
+             "objects": sorted({s.object_id for s in kept})}
+    data = shard_bytes(kept, arms, meta)
+    if out_dir is None:
+        return {**entry, "sha256": hashlib.sha256(data).hexdigest(), "data": data}
+    return {**entry, "sha256": write_bytes(Path(out_dir) / name, data)}
 
 
 def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, executor: str = "local",
              address: str | None = None, seed: int = 0, shard_size: int = 50, resume: bool = False,
              backend: str = "pybullet", size_range: tuple[float, float] = SIZE_RANGE,
-             oracle_settings: dict[str, Any] | None = None,
+             oracle_settings: dict[str, Any] | None = None, retries: int = RAY_RETRIES,
              on_progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
-    """Generate ``samples`` kept samples of ``skill`` into ``out_dir`` (see module doc)."""
+    """Generate ``samples`` kept samples of ``skill`` into ``out_dir`` (see module doc).
+
+    With ``executor="ray"`` the shards are Ray tasks (see :func:`_run_ray`): a shard is
+    retried up to ``retries`` times when its worker dies or it raises a transient error;
+    a shard that still fails is left out, the others are written, and an
+    :class:`RpoError` naming the failed shard ids is raised at the end (``resume=True``
+    makes them later)."""
     from ..registry import get_registry
 
     reg = get_registry()
@@ -282,8 +306,9 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
                          "eta_s": (samples - counters["kept"]) / (rate / 60) if rate > 0 else None})
 
     args = [(skill, seed, i, shard_size, str(out_dir), backend, tuple(size_range), oracle_settings) for i in todo]
+    failed: dict[int, str] = {}
     if executor == "ray":
-        _run_ray(args, address, record, tick)
+        failed = _run_ray(args, address, out_dir, record, tick, retries=retries)
     elif workers <= 1:
         for a in args:
             entry = make_shard(*a, progress_queue=_Direct(tick))
@@ -292,6 +317,16 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
         _run_local(args, workers, record, tick)
     _summarise(manifest)
     write_manifest(out_dir, manifest)
+    if failed:
+        by_reason: dict[str, list[int]] = {}
+        for i, why in sorted(failed.items()):
+            by_reason.setdefault(why, []).append(i)
+        reasons = "; ".join(f"shard{'s' * (len(ids) > 1)} {', '.join(map(str, ids))}: {why}"
+                            for why, ids in by_reason.items())
+        raise RpoError(f"{len(failed)} of {len(args)} shards failed (after up to {retries} retries each) and were "
+                       f"not written — failed shard ids: {', '.join(map(str, sorted(failed)))} ({reasons}). "
+                       f"The other {len(args) - len(failed)} are in {out_dir} and its manifest; run the same "
+                       f"command again with --resume to make the missing shards")
     return manifest
 
 
@@ -364,21 +399,146 @@ class _Direct:
         self.fn(*item)
 
 
-def _run_ray(args: list[tuple], address: str | None, record: Callable, tick: Callable) -> None:
+def ray_plugin_modules(registry: Any = None) -> list[tuple[str, str, list[str]]]:
+    """The plugins the driver has loaded, as ``(registration name, module name,
+    [distribution, version])``: what a Ray worker registers (:func:`_register_plugins`)
+    when its own installation lacks them. Plugins that are not modules are left out."""
+    import types
+
+    from ..registry import get_registry
+
+    reg = registry or get_registry()
+    out = []
+    for name, plugin in reg.pm.list_name_plugin():
+        if isinstance(plugin, types.ModuleType):
+            dist = getattr(reg, "_dist", {}).get(id(plugin), ("(local)", "-"))
+            out.append((str(name), plugin.__name__, [str(dist[0]), str(dist[1])]))
+    return out
+
+
+def ray_runtime_env(plugin_modules: list[tuple[str, str, list[str]]], stage: Path) -> dict[str, Any]:
+    """The Ray job's ``runtime_env``: ``py_modules`` with the top-level packages of
+    ``rpo_framework`` and of every loaded plugin module (``rpo_plugins`` and third-party
+    ones), each copied under its import name into ``stage`` first (``rpo_plugins`` lives
+    in a folder named ``plugins``, and Ray names a shipped package after its folder),
+    without :data:`RAY_EXCLUDES`. Only these packages travel, not the checkout around
+    them (``models/``, ``data/``). Their dependencies (numpy, pybullet, torch, ...) must be
+    installed on the workers."""
+    import importlib
+    import shutil
+    import sys
+
+    tops = ["rpo_framework"] + [m.split(".")[0] for _, m, _ in plugin_modules]
+    paths: list[str] = []
+    for top in dict.fromkeys(tops):
+        mod = sys.modules.get(top) or importlib.import_module(top)
+        src_dirs = list(getattr(mod, "__path__", []))
+        if len(src_dirs) > 1:  # a namespace package: it has to be installed on the workers
+            continue
+        if src_dirs:
+            dest = stage / top
+            shutil.copytree(src_dirs[0], dest, ignore=shutil.ignore_patterns(*RAY_EXCLUDES))
+        elif getattr(mod, "__file__", None):
+            dest = stage / f"{top}.py"
+            shutil.copy2(mod.__file__, dest)
+        else:
+            continue
+        paths.append(str(dest))
+    return {"py_modules": paths, "excludes": list(RAY_EXCLUDES)}
+
+
+def _register_plugins(plugin_modules: list[tuple[str, str, list[str]]]) -> None:
+    """In a Ray worker: make sure the driver's plugins are registered (a worker whose
+    installation has no ``rpo`` entry points, or other ones, still finds them)."""
+    import importlib
+
+    from ..registry import get_registry
+
+    reg = get_registry()
+    for name, module, dist in plugin_modules:
+        mod = importlib.import_module(module)
+        if not reg.pm.is_registered(mod):
+            reg.register(mod, name=None if reg.pm.has_plugin(name) else name, distribution=(dist[0], dist[1]))
+
+
+def _ray_shard(plugin_modules: list[tuple[str, str, list[str]]], code_version: str, *args: Any) -> dict[str, Any]:
+    """A Ray task: shard ``args`` (``out_dir`` None) made on a worker, which writes
+    nothing; the entry with the shard's bytes goes back to the driver."""
+    _register_plugins(plugin_modules)
+    return make_shard(*args, code_version=code_version)
+
+
+def _failure_reason(exc: BaseException) -> str:
+    """One line on why a Ray task failed: the task's own exception, or Ray's (a worker
+    or node that died)."""
+    import ray
+
+    if isinstance(exc, ray.exceptions.RayTaskError) and getattr(exc, "cause", None) is not None:
+        exc = exc.cause
+    lines = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
+
+
+def _run_ray(args: list[tuple], address: str | None, out_dir: Path, record: Callable, tick: Callable,
+             retries: int = RAY_RETRIES) -> dict[int, str]:
+    """The shards of ``args`` as Ray tasks on the cluster at ``address`` (default: a local
+    Ray instance). Workers get this installation's code through the job's
+    ``runtime_env`` (:func:`ray_runtime_env`) and the driver's plugin list; a worker
+    writes nothing: the shard's bytes come back, and the driver writes them atomically
+    into ``out_dir`` and records them. Returns ``{shard id: reason}`` of the shards that
+    failed for good (after ``retries`` retries); the others are all written.
+
+    If this process is already connected to Ray, that connection (and its runtime_env)
+    is used as it is."""
+    import tempfile
+
     try:
         import ray
     except ImportError:
         raise RpoError("--executor ray needs Ray: pip install 'rpo[ray]'") from None
-    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-    remote = ray.remote(make_shard)
-    refs = {remote.remote(*a): a for a in args}
-    while refs:
-        ready, _ = ray.wait(list(refs), num_returns=1)
-        for r in ready:
-            entry = ray.get(r)
-            refs.pop(r)
-            tick(entry["stats"]["attempts"], entry["samples"])
-            record(entry)
+    if retries < 0:
+        raise RpoError(f"retries must be 0 or more, got {retries}")
+    plugins = ray_plugin_modules()
+    failed: dict[int, str] = {}
+    started = False
+    with tempfile.TemporaryDirectory(prefix="rpo-ray-ship-") as stage:
+        if not ray.is_initialized():
+            try:
+                ray.init(address=address, runtime_env=ray_runtime_env(plugins, Path(stage)), log_to_driver=False)
+            except (ConnectionError, ValueError, RuntimeError, ray.exceptions.RayError) as exc:
+                raise RpoError(f"could not connect to Ray{f' at {address}' if address else ''}: {exc}") from None
+            started = True
+        task = ray.remote(max_retries=retries, retry_exceptions=list(RAY_RETRY_EXCEPTIONS))(_ray_shard)
+        refs = {task.options(name=f"rpo-datagen-shard-{a[2]:05d}").remote(plugins, __version__, *a[:4], None, *a[5:]): a
+                for a in args}
+        try:
+            while refs:
+                ready, _ = ray.wait(list(refs), num_returns=1)
+                for r in ready:
+                    shard = refs.pop(r)[2]
+                    try:
+                        res = ray.get(r)
+                    except ray.exceptions.RayError as exc:
+                        failed[shard] = _failure_reason(exc)
+                        continue
+                    data = res.pop("data")
+                    if hashlib.sha256(data).hexdigest() != res["sha256"]:  # changed on the way
+                        failed[shard] = "the shard's bytes arrived corrupted"
+                        continue
+                    res["sha256"] = write_bytes(out_dir / res["file"], data)
+                    tick(res["stats"]["attempts"], res["samples"])
+                    record(res)
+        except BaseException:  # Ctrl-C, SIGTERM: the cluster stops working on this run
+            for r in refs:
+                try:
+                    ray.cancel(r, force=True)
+                except Exception:
+                    pass
+            raise
+        finally:
+            if started:
+                ray.shutdown()
+    return failed
 
 
 def _summarise(manifest: dict[str, Any]) -> None:
