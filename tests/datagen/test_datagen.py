@@ -79,13 +79,8 @@ def test_oracle_settings_are_recorded_and_kept_on_resume(tmp_path):
         generate("pull_right", 1, tmp_path / "bad", workers=1, oracle_settings={"nope": 1})
 
 
-def test_ray_executor_writes_the_same_kind_of_output(tmp_path):
-    pytest.importorskip("ray")
-    generate("pull_right", 1, tmp_path, executor="ray", seed=5, shard_size=1)
-    man = read_manifest(tmp_path)
-    assert man["samples"] == 1
-    (s,) = list(iter_samples(shard_paths(tmp_path)[0]))
-    assert s.mask.any()
+# The Ray executor (--executor ray) is tested on a real two-node Ray cluster in
+# test_datagen_ray.py: the same output, written by the driver; killed workers; resume.
 
 
 def _children(pid):
