@@ -82,12 +82,13 @@ def load_ablation(path: str | Path) -> SamplerSpec:
     description: TEXT}`` (only ``sampler`` is required; ``label`` defaults to the file's stem)."""
     import yaml
 
+    from ..task import read_text_file, safe_load_yaml
+
     path = Path(path)
-    if not path.is_file():
-        raise RpoError(f"ablation file {path} does not exist")
+    text = read_text_file(path, "ablation file")  # bounded UTF-8: one message for anything else
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        data = safe_load_yaml(text)
+    except yaml.YAMLError as exc:
         raise RpoError(f"ablation file {path}: not valid YAML ({exc})") from None
     if not isinstance(data, dict):
         raise RpoError(f"ablation file {path}: expected a mapping with 'sampler' and 'settings'")

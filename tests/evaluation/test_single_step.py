@@ -129,7 +129,7 @@ def test_summary_and_files(tmp_path):
 @pytest.mark.parametrize("args,expected", [
     (["--skill", "juggle", "--sampler", "heuristic"], "unknown skill 'juggle'"),
     (["--skill", "pull_right", "--sampler", "clairvoyant"], "unknown sampler 'clairvoyant'"),
-    (["--skill", "pull_right", "--ablation", "tasks/ablations/nope.yaml"], "does not exist"),
+    (["--skill", "pull_right", "--ablation", "tasks/ablations/nope.yaml"], "ablation file not found"),
     (["--skill", "pull_right"], "name at least one sampler"),
     (["--skill", "pull_right", "--sampler", "heuristic", "--set", "bogus=1"], "unknown settings"),
     (["--skill", "pull_right", "--sampler", "heuristic", "--objects", "0"], "--objects must be at least 1"),
@@ -146,6 +146,17 @@ def test_cli_bad_ablation_file(tmp_path):
     bad.write_text("sampler: gat_cvae\nsetting: {variant: joint_mask}\n")
     r = rpo("eval", "single-step", "--skill", "pull_right", "--ablation", str(bad))
     assert r.returncode == 2 and "unknown keys" in r.stderr and one_message(r.stderr), r.stderr
+
+
+@pytest.mark.parametrize("content", [b"\x89PNG\r\n\x1a\n\x00\xff\xfe binary", b"a: &a [*a]\n", None])
+def test_cli_ablation_file_that_is_not_text_is_one_message(tmp_path, content):
+    bad = tmp_path / "row.yaml"
+    if content is None:
+        bad.mkdir()  # a directory instead of a file
+    else:
+        bad.write_bytes(content)
+    r = rpo("eval", "single-step", "--skill", "pull_right", "--ablation", str(bad))
+    assert r.returncode == 2 and one_message(r.stderr) and "Traceback" not in r.stderr, r.stderr
 
 
 def test_cli_missing_checkpoint_is_one_clear_message(tmp_path):
