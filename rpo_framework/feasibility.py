@@ -192,7 +192,7 @@ class FeasibilitySettings:
     surface_clearance: float = 0.003
     joint_limit_margin: float = 1e-3
     fd_step: float = 1e-4
-    start_attempts: int = 2
+    start_attempts: int = 8
     segment_retries: int = 2
 
 

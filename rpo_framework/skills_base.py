@@ -113,6 +113,9 @@ COMMON_SETTINGS: dict[str, Any] = {
     "exec_angle_deg": 2.0,  # deg between IK waypoints on execution
     "max_joint_jump": 0.6,  # rad, FeasibleMotion
     "min_manipulability": 2e-4,  # Yoshikawa measure, FeasibleMotion
+    # FeasibleMotion: start configurations the whole path is tried from (with 2, 7.5 % of the
+    # oracle's grasp-reorients passed on 8 benchmark poses; with 8, 22.5 %, at 1.7x the check time)
+    "start_attempts": 8,
     "refine_contacts": True,  # contact refinement along the palm normal on the dense cloud
     "refine_max_dist": 0.03,  # m searched either side of T_pc along the normal
     "refine_max_offset": 0.01,  # m: no cloud point this close to the searched line, no refinement
@@ -309,7 +312,8 @@ class PalmSkill(Skill):
         super().__init__(**merged)
         s = self.settings
         self.feasibility_settings = FeasibilitySettings(max_joint_jump=s["max_joint_jump"],
-                                                        min_manipulability=s["min_manipulability"])
+                                                        min_manipulability=s["min_manipulability"],
+                                                        start_attempts=s["start_attempts"])
 
     # ------------------------------------------------------------------ subclass hooks
 

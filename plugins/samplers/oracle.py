@@ -16,20 +16,26 @@ Per skill (``n`` independent proposals per call):
 * ``pull_*``: the palm on the top face, facing down, at a random point near the face's
   centre, its front at a random heading within ``pull_heading_deg`` of the arm's natural
   one (right arm: 60 degrees from +x towards +y, left arm: towards -y);
-  the subgoal a random planar move (``max_translation``, ``max_rotation_deg``) that keeps
-  the object on its surface and in the arm's workspace.
+  the subgoal an absolute planar target: the centre anywhere in ``workspace`` on the
+  surface (or, with ``max_translation`` set, within that distance of where it is), turned
+  by a yaw within ``max_rotation_deg`` (default the full circle).
 * ``push_*``: the palm on a random side face, front pointing down (within
   ``push_tilt_deg``), at a height between ``push_height_min`` above the surface and just
   below the top; the subgoal moves the object away from the palm (``push_min`` to
   ``push_max``) with a small sideways part and yaw.
-* ``grasp_reorient``: a grasp axis through two side faces (preferably the one closest to
-  the world y axis), a 90 degree turn about it putting another face down, a random yaw and
-  a place position in ``place_region``; the palms on antipodal points of the two faces
-  (left palm on the +y face, offsets up to ``grasp_inset`` of the half sizes), each palm's
-  front within ``front_max_deg`` of ``front_axis`` (down, tilted towards the robot) at the
-  start *and* at the goal; palms
-  whose lowest corner would come within ``palm_clearance`` of the surface at either end
-  are redrawn.
+* ``grasp_reorient``: a grasp axis through either pair of side faces (weighted by
+  ``|axis . y|^grasp_axis_power``; 0, the default, weighs both alike), a turn about it
+  putting another face down: +-90 degrees, or with probability ``flip_prob`` a 180 degree
+  flip that puts the top face down; a random yaw and a place position in
+  ``place_region``. The palms go on antipodal points of the two faces (left palm on the
+  +y face, offsets up to ``grasp_inset`` of the half sizes). Each palm's in-plane angle
+  (its front's direction in the face) is drawn from ``palm_angles`` equal steps of the
+  full circle, at a random phase, keeping only angles whose palm clears the surface
+  (``palm_clearance``) at the start and at the goal and, when the context has a backend
+  (``reach_check``), whose tip pose the arm reaches collision-free by IK at both ends (the
+  original system tried its 24 angles the same way, filtered by collision and motion
+  checks). ``front_max_deg`` (default 180: off) may still restrict the fronts to a cone
+  about ``front_axis``.
 * ``pick_place``: the same grasp (offsets up to ``pick_inset``) keeping the face that is
   down, a random yaw, and a position on the target surface (``context.target_surface``),
   or on the same surface within ``pick_radius`` of where it is, in ``pick_region``.
@@ -49,14 +55,17 @@ from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import PALM_CORNERS, lowest_palm_z, palm_frame
+from rpo_framework.palm import PALM_CORNERS, palm_frame
 
 _SETTINGS: dict[str, Any] = {
-    "max_translation": 0.12,  # m, pull subgoals
-    "max_rotation_deg": 45.0,  # pull subgoals
+    "max_translation": None,  # m, pull subgoals: None = an absolute target anywhere in the workspace
+    "max_rotation_deg": 180.0,  # pull subgoals: yaw of the move (180: the full circle)
     "edge_margin": 0.06,  # m, the moved centre stays this far inside its surface
     "contact_inset": 0.35,  # contact offsets from a face's centre, fraction of its half size
-    "grasp_axis_power": 4.0,  # grasp axis choice weighted by |axis . y|^power (0: either side axis)
+    "grasp_axis_power": 0.0,  # grasp axis choice weighted by |axis . y|^power (0: either side axis)
+    "flip_prob": 0.25,  # grasp-reorient: share of 180 degree flips among the turns
+    "palm_angles": 24,  # grasps: in-plane palm angles tried, equal steps of the full circle
+    "reach_check": True,  # grasps: keep angles whose tip poses the arm reaches (IK, collisions)
     "grasp_inset": 0.7,  # the same for grasp-reorient contacts (drawn until the palms clear the surface)
     "pick_inset": 0.35,  # the same for pick-place contacts
     "pull_heading_deg": 60.0,  # spread of the pulling palm's front about the arm's heading
@@ -66,11 +75,8 @@ _SETTINGS: dict[str, Any] = {
     "push_rotation_deg": 10.0,
     "push_tilt_deg": 10.0,  # palm front from straight down
     "push_height_min": 0.03,  # m above the surface for the push contact
-    "front_max_deg": 50.0,  # grasps: largest angle of a palm's front from front_axis, start and goal
-    # grasps: preferred direction (world) of the palms' fronts: down and a little towards the
-    # robot, so that the wrists stay above and in front of the palms, clear of the robot's
-    # base (fronts pointing forward put the forearms onto it: 3x fewer feasible grasps)
-    "front_axis": [-0.4, 0.0, -1.0],
+    "front_max_deg": 180.0,  # grasps: largest angle of a palm's front from front_axis (180: no cone)
+    "front_axis": [0.0, 0.0, -1.0],
     "palm_clearance": 0.005,  # m, grasps: lowest palm corner above the surface
     "place_region": [[0.30, 0.45], [-0.10, 0.10]],  # grasp-reorient placement, x and y ranges
     "place_yaw_deg": 30.0,
@@ -190,10 +196,14 @@ class OracleSampler(Sampler):
         T_pc = {arm: make_transform(R, p)}
         if ctx.fixed_subgoal is not None:
             return self._params(np.asarray(ctx.fixed_subgoal, float), T_pc, cloud, surf, {"face": "top"})
+        (x0, x1), (y0, y1) = s["workspace"]
         for _ in range(s["attempts"]):
-            r = s["max_translation"] * np.sqrt(rng.uniform())
-            a = rng.uniform(-np.pi, np.pi)
-            d = r * np.array([np.cos(a), np.sin(a)])
+            if s["max_translation"] is None:  # an absolute target in the workspace
+                d = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)]) - box.center[:2]
+            else:
+                r = s["max_translation"] * np.sqrt(rng.uniform())
+                a = rng.uniform(-np.pi, np.pi)
+                d = r * np.array([np.cos(a), np.sin(a)])
             if self._in_workspace(box.center[:2] + d, surf):
                 th = np.radians(rng.uniform(-1, 1) * s["max_rotation_deg"])
                 return self._params(self._planar(box.center, d, th), T_pc, cloud, surf, {"face": "top"})
@@ -251,7 +261,7 @@ class OracleSampler(Sampler):
                 T_o = self._grasp_subgoal(box, axis, reorient, surf_to, rng, ctx, here != target)
                 if T_o is None:
                     continue
-            params = self._grasp_contacts(box, axis, T_o, cloud, surf_from, surf_to, rng, reorient)
+            params = self._grasp_contacts(box, axis, T_o, cloud, surf_from, surf_to, rng, reorient, ctx)
             if params is not None:
                 return params
         return None
@@ -259,7 +269,9 @@ class OracleSampler(Sampler):
     def _grasp_subgoal(self, box: _Box, axis: int, reorient: bool, surf, rng, ctx: SampleContext,
                        new_surface: bool) -> np.ndarray | None:
         s = self.settings
-        if reorient:  # a quarter turn about the grasp axis puts the third axis' face down
+        if reorient and rng.uniform() < s["flip_prob"]:  # half a turn about the grasp axis
+            R_rel = rotation_about(box.R[:, axis], np.pi)
+        elif reorient:  # a quarter turn about the grasp axis puts the third axis' face down
             third = 3 - box.up_axis() - axis
             down_face = float(rng.choice([-1.0, 1.0])) * box.R[:, third]
             R_rel = rotation_between(down_face, np.array([0.0, 0.0, -1.0]))
@@ -292,48 +304,75 @@ class OracleSampler(Sampler):
         return make_transform(R_rel, c_new - R_rel @ box.center)
 
     def _grasp_contacts(self, box: _Box, axis: int, T_o: np.ndarray, cloud: CloudState, surf_from, surf_to,
-                        rng, reorient: bool) -> SkillParams | None:
+                        rng, reorient: bool, ctx: SampleContext) -> SkillParams | None:
         s = self.settings
         n_plus = box.R[:, axis]
         left_sign = 1.0 if n_plus[1] >= 0 else -1.0
         others = tuple(a for a in range(3) if a != axis)
         u, v = box.R[:, others[0]], box.R[:, others[1]]
-        R_rel = T_o[:3, :3]
-        min_down = np.cos(np.radians(s["front_max_deg"]))
-        pref = np.asarray(s["front_axis"], float)
-        pref = pref / np.linalg.norm(pref)
+        k = s["grasp_inset" if reorient else "pick_inset"]
+        # antipodal: both contacts on one line along the grasp axis
+        off = (rng.uniform(-k, k, 2) * box.half[list(others)]) @ np.stack([u, v])
+        points = {"left": box.face(axis, left_sign)[1] + off, "right": box.face(axis, -left_sign)[1] + off}
         T_pc = {}
-        inset = "grasp_inset" if reorient else "pick_inset"
-        k = s[inset]
-        corners = PALM_CORNERS
         for arm, sg in (("left", left_sign), ("right", -left_sign)):
-            n, c = box.face(axis, sg)
-            m = int(s["attempts"])  # all draws at once; the first that passes wins
-            offs = (rng.uniform(-k, k, (m, 2)) * box.half[list(others)]) @ np.stack([u, v])
-            ang = rng.uniform(-np.pi, np.pi, m)
-            fronts = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v  # in the face's plane
-            ok = (fronts @ pref >= min_down) & ((fronts @ R_rel.T) @ pref >= min_down)
-            # palm corners at each draw: tip frame [x, y, z] = [y x z, n, front]
-            xs = np.cos(ang)[:, None] * np.cross(n, u) + np.sin(ang)[:, None] * np.cross(n, v)  # n x fronts
-            P = c + offs  # (m, 3)
-            world = P[:, None, :] + corners[None, :, 0:1] * xs[:, None] + corners[None, :, 1:2] * n \
-                + corners[None, :, 2:3] * fronts[:, None]
-            ok &= world[..., 2].min(axis=1) >= surf_from.top_z + s["palm_clearance"]
-            moved = world @ R_rel.T + T_o[:3, 3]
-            ok &= moved[..., 2].min(axis=1) >= surf_to.top_z + s["palm_clearance"]
-            hits = np.flatnonzero(ok)
-            if len(hits) == 0:
+            n = sg * n_plus
+            poses = self._palm_poses(n, u, v, points[arm], T_o, surf_from, surf_to, rng)
+            T = self._reachable(poses, arm, T_o, ctx)
+            if T is None:
                 return None
-            i = int(hits[0])
-            T_pc[arm] = make_transform(palm_frame(n, fronts[i]), P[i])
-        # antipodal: both contacts on one line along the grasp axis (the right palm's point
-        # is the left one's, moved through the object)
-        p_left = T_pc["left"][:3, 3]
-        T_pc["right"][:3, 3] = p_left - left_sign * n_plus * (2 * box.half[axis])
-        if lowest_palm_z(T_pc["right"]) < surf_from.top_z + s["palm_clearance"] or \
-                lowest_palm_z(T_o @ T_pc["right"]) < surf_to.top_z + s["palm_clearance"]:
-            return None
+            T_pc[arm] = T
         return self._params(T_o, T_pc, cloud, surf_to, {"grasp_axis": int(axis)})
+
+    def _palm_poses(self, n, u, v, p, T_o, surf_from, surf_to, rng) -> list[np.ndarray]:
+        """Tip poses at ``p`` on a face of normal ``n`` for ``palm_angles`` in-plane angles (a
+        random phase, random order) whose palm clears both surfaces at the start and the goal."""
+        s = self.settings
+        m = int(s["palm_angles"])
+        ang = rng.uniform(0, 2 * np.pi / m) + 2 * np.pi * rng.permutation(m) / m
+        fronts = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v  # in the face's plane
+        ok = np.ones(m, bool)
+        if s["front_max_deg"] < 180.0:
+            pref = np.asarray(s["front_axis"], float)
+            pref = pref / np.linalg.norm(pref)
+            cos_max = np.cos(np.radians(s["front_max_deg"]))
+            ok &= (fronts @ pref >= cos_max) & ((fronts @ T_o[:3, :3].T) @ pref >= cos_max)
+        # palm corners at each angle: tip frame [x, y, z] = [n x front, n, front]
+        xs = np.cross(n, fronts)
+        corners = PALM_CORNERS
+        world = p + corners[None, :, 0:1] * xs[:, None] + corners[None, :, 1:2] * n + corners[None, :, 2:3] * fronts[:, None]
+        ok &= world[..., 2].min(axis=1) >= surf_from.top_z + s["palm_clearance"]
+        moved = world @ T_o[:3, :3].T + T_o[:3, 3]
+        ok &= moved[..., 2].min(axis=1) >= surf_to.top_z + s["palm_clearance"]
+        return [make_transform(palm_frame(n, fronts[i]), p) for i in np.flatnonzero(ok)]
+
+    def _reachable(self, poses: list[np.ndarray], arm: str, T_o: np.ndarray, ctx: SampleContext) -> np.ndarray | None:
+        """The first tip pose the arm reaches collision-free at the start and after ``T_o``
+        (IK with the other arm at home; without a backend, or with ``reach_check`` off, the
+        first pose)."""
+        if not poses:
+            return None
+        backend = ctx.backend
+        if not self.settings["reach_check"] or backend is None:
+            return poses[0]
+        robot = backend.robot
+        home = np.asarray(robot.home(), float)
+        sl = robot.arm_slice(arm)
+        for T in poses:
+            ok = True
+            for target in (T, T_o @ T):
+                q = robot.ik(arm, target, seed=home[sl])
+                if q is None:
+                    ok = False
+                    break
+                full = home.copy()
+                full[sl] = q
+                if robot.in_collision(full, check_object=False):
+                    ok = False
+                    break
+            if ok:
+                return T
+        return None
 
 
 @hookimpl
