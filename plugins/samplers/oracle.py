@@ -47,6 +47,7 @@ on the support surface.
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -118,6 +119,8 @@ class OracleSampler(Sampler):
         if unknown:
             raise RpoError(f"oracle sampler: unknown settings {unknown}; known: {', '.join(sorted(_SETTINGS))}")
         super().__init__(**{**_SETTINGS, **settings})
+        #: Why grasp contacts were redrawn, by check (a diagnostic for benchmarks).
+        self.rejections: Counter = Counter()
 
     # ---------------------------------------------------------------------- geometry
 
@@ -252,8 +255,10 @@ class OracleSampler(Sampler):
         for _ in range(s["attempts"]):
             if ctx.fixed_subgoal is not None:
                 T_o = np.asarray(ctx.fixed_subgoal, float)
-                # a grasp axis that is horizontal before and after
-                axis = min(range(3), key=lambda a: abs(box.R[2, a]) + abs((T_o[:3, :3] @ box.R[:, a])[2]))
+                # a grasp axis that is horizontal before and after; of two (a flip), the one
+                # the turn keeps pointing most nearly the same way (the palms keep their sides)
+                axis = min(range(3), key=lambda a: abs(box.R[2, a]) + abs((T_o[:3, :3] @ box.R[:, a])[2])
+                           - 0.5 * float((T_o[:3, :3] @ box.R[:, a]) @ box.R[:, a]))
             else:
                 horiz = [a for a in range(3) if a != up]
                 w = np.array([abs(box.R[1, a]) for a in horiz]) ** s["grasp_axis_power"] + 1e-3
@@ -344,6 +349,8 @@ class OracleSampler(Sampler):
         ok &= world[..., 2].min(axis=1) >= surf_from.top_z + s["palm_clearance"]
         moved = world @ T_o[:3, :3].T + T_o[:3, 3]
         ok &= moved[..., 2].min(axis=1) >= surf_to.top_z + s["palm_clearance"]
+        if not ok.any():
+            self.rejections["palm clearance at the start or the goal"] += 1
         return [make_transform(palm_frame(n, fronts[i]), p) for i in np.flatnonzero(ok)]
 
     def _reachable(self, poses: list[np.ndarray], arm: str, T_o: np.ndarray, ctx: SampleContext) -> np.ndarray | None:
@@ -358,6 +365,7 @@ class OracleSampler(Sampler):
         robot = backend.robot
         home = np.asarray(robot.home(), float)
         sl = robot.arm_slice(arm)
+        why = "no IK at the start or the goal"
         for T in poses:
             ok = True
             for target in (T, T_o @ T):
@@ -368,10 +376,11 @@ class OracleSampler(Sampler):
                 full = home.copy()
                 full[sl] = q
                 if robot.in_collision(full, check_object=False):
-                    ok = False
+                    ok, why = False, "the arm collides at the start or the goal"
                     break
             if ok:
                 return T
+        self.rejections[f"reach: {why}"] += 1
         return None
 
 
