@@ -30,21 +30,35 @@ from rpo_framework.evaluation.problems import SIZE_RANGE, SKELETONS, random_prob
 from rpo_framework.evaluation.stats import mean_ci, wilson_interval
 
 
+def is_flip(problem) -> bool:
+    """Whether the goal puts down the face opposite the one the object starts on (a 180
+    degree turn, which one grasp-reorient cannot do with this palm on small boxes: see
+    ``benchmarks/feasibility_map.py``)."""
+    import numpy as np
+
+    from rpo_framework.geometry import rpy_to_matrix
+
+    down = [rpy_to_matrix(np.radians(p["rpy_deg"])).T @ np.array([0.0, 0.0, -1.0])
+            for p in (problem.start, problem.goal)]
+    return bool(down[0] @ down[1] < -0.9)
+
+
 def run_trial(args: tuple) -> dict:
     skeleton, seed, sampler, budget_s, backend, settings = args
     from rpo_framework.session import run_task
     from rpo_framework.task import parse_task
 
     problem = random_problem(skeleton, seed)
+    flip = is_flip(problem)
     task = parse_task(problem.task_dict(sampler, budget_s, backend, settings))
     t0 = time.perf_counter()
     try:
         report = run_task(task, seed=seed)
     except Exception as exc:  # a crashed trial counts as a failure, with its reason
-        return {"skeleton": skeleton, "seed": seed, "plan_found": False, "success": False, "error": repr(exc),
-                "wall_s": time.perf_counter() - t0}
+        return {"skeleton": skeleton, "seed": seed, "flip": flip, "plan_found": False, "success": False,
+                "error": repr(exc), "wall_s": time.perf_counter() - t0}
     d = report.as_dict()
-    return {"skeleton": skeleton, "seed": seed, "plan_found": d["plan_found"], "success": d["success"],
+    return {"skeleton": skeleton, "seed": seed, "flip": flip, "plan_found": d["plan_found"], "success": d["success"],
             "planning_time_s": d["planning_time_s"], "samples": d["samples"], "pose_error_cm": d["pose_error_cm"],
             "pose_error_deg": d["pose_error_deg"], "failures": d["failures"], "wall_s": time.perf_counter() - t0,
             "error": ""}
@@ -94,7 +108,8 @@ def main(argv=None) -> int:
                     prog.update(bar, advance=1, description=f"trials ({sum(x['success'] for x in results)} ok)")
     wall = time.perf_counter() - t0
     table = Table(title=f"Multi-step planning, sampler {a.sampler} ({a.trials} problems each, budget {a.budget_s:g} s)")
-    for col in ("Skeleton", "Success Rate (%)", "Plan found (%)", "Pose Error (cm / deg)", "Time (s)", "Samples"):
+    for col in ("Skeleton", "Success Rate (%)", "Plan found (%)", "No flip: success", "Flips: success",
+                "Pose Error (cm / deg)", "Time (s)", "Samples"):
         table.add_column(col)
     rows = []
     for s in skeletons:
@@ -108,7 +123,10 @@ def main(argv=None) -> int:
         tm, tm_h = mean_ci([r["planning_time_s"] for r in found])
         sm, sm_h = mean_ci([r.get("samples") for r in rs])
         name = "->".join(s)
+        plain = [r for r in rs if not r.get("flip")]
+        flips = [r for r in rs if r.get("flip")]
         table.add_row(name, f"{rate:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]", f"{100 * len(found) / max(len(rs), 1):.1f}",
+                      f"{sum(r['success'] for r in plain)}/{len(plain)}", f"{sum(r['success'] for r in flips)}/{len(flips)}",
                       f"{cm:.1f} ± {cm_h:.1f} / {deg:.1f} ± {deg_h:.1f}", f"{tm:.1f} ± {tm_h:.1f}", f"{sm:.1f} ± {sm_h:.1f}")
         rows.append((name, rate, lo, hi, cm, deg, tm, sm))
     console.print(table)
@@ -119,7 +137,7 @@ def main(argv=None) -> int:
     out = a.csv or Path(__file__).parent / "results" / f"multistep-{a.sampler}.csv"
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["skeleton", "seed", "plan_found", "success", "planning_time_s", "samples",
+        w = csv.DictWriter(f, fieldnames=["skeleton", "seed", "flip", "plan_found", "success", "planning_time_s", "samples",
                                           "pose_error_cm", "pose_error_deg", "wall_s", "error"], extrasaction="ignore")
         w.writeheader()
         w.writerows(results)
