@@ -10,13 +10,12 @@ rotating object clears its support by ``carry_clearance``), lower it onto its go
 let go.
 
 ``params.T_pc`` holds ``"left"`` and ``"right"``: the left palm on the face whose outward
-normal points to the robot's left (+y), the right palm on the antipodal face, each front
-pointing down-ish at the start *and* after the rotation (the oracle keeps them within 50
-degrees of a direction tilted from straight down towards the robot, so the wrists stay
-above the palms and clear of the robot's base), high enough on the faces that the pads'
-lower corners clear the surface at both ends. With this robot model a 90 degree turn is
-feasible for only a few percent of such contacts (wrist limits and singularities during the
-turn); FeasibleMotion finds those.
+normal points to the robot's left (+y), the right palm on the antipodal face, placed so
+that the palms clear the surface at both ends (the samplers draw each palm's in-plane
+angle over the full circle and keep those that do). Which of those the arms can carry
+through the turn (wrist limits and singularities) FeasibleMotion decides:
+``benchmarks/skills.py`` gives the feasible share of the oracle's proposals and
+``benchmarks/feasibility_map.py`` which face-down transitions one grasp-reorient can do.
 """
 
 from __future__ import annotations
