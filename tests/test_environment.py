@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import skip_is_for_a_missing_package
+from skip_policy import skip_is_for_a_missing_package
 
 #: Every third-party package a shipped plugin or executor imports.
 SHIPPED = ["numpy", "scipy", "torch", "torch_geometric", "pybullet", "sapien", "open3d", "ompl",
@@ -25,7 +25,9 @@ def test_every_shipped_package_is_installed(module):
 
 
 def test_a_skip_for_a_missing_package_fails_the_run(pytester):
-    pytester.makeconftest((Path(__file__).parent / "conftest.py").read_text())
+    here = Path(__file__).parent
+    pytester.makeconftest((here / "conftest.py").read_text().replace(
+        'Path(__file__).parent / "plugins"', repr(str(here / "plugins"))))
     pytester.makepyfile(test_skips="""
         import pytest
 
