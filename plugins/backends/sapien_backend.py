@@ -13,8 +13,14 @@ Like the pybullet backend, every backend holds two SAPIEN scenes, each with its 
   driven by PhysX joint position drives (stiffness, damping, force limit) with
   feed-forward velocity targets; the arm links are gravity compensated (``disable_gravity``),
   as the real YuMi's controller does, while the palms hang on their passive joints. The object moves only through contact. Friction is
-  PhysX's patch friction with the task's coefficients (PhysX averages the two materials
-  of a pair, pybullet multiplies them);
+  PhysX's patch friction. Every contact pair gets the friction pybullet gives it, the
+  product of the two coefficients (the task's, the robot facts' gel and table values, 0.5
+  for the other robot links and the floor): PhysX combines the two materials of a pair by
+  their average (SAPIEN 3.0 does not expose PhysX's combine modes), so the object's
+  material has friction 0 and every other material twice the object's coefficient times
+  its own (:func:`_pair_friction`), whose average is exactly the product. Pairs without
+  the object (the palms on the table, say) get the object's coefficient times the sum of
+  theirs instead of their product (for the default object friction 0.5: their average);
 * the **query scene** holds a kinematic twin (palm joints fixed at 0), the surfaces and a
   kinematic copy of the object. :class:`SapienRobot` answers collision queries there by
   setting the twin's joint positions and letting PhysX generate contacts (one zero-gravity
@@ -113,6 +119,8 @@ ROBOT_FRICTION, RESTITUTION = 0.5, 0.0
 COMPLIANCE_SATURATION = 5e-4
 #: Contact points closer than this (m) count in ``contacts()`` (as pybullet's 1 mm).
 CONTACT_COUNT_DISTANCE = 1e-3
+#: Friction of the floor (pybullet's default lateral friction).
+FLOOR_FRICTION = 0.5
 
 _COLORS = {"robot": (0.85, 0.85, 0.87), "palm": (0.25, 0.45, 0.75), "gel": (0.15, 0.15, 0.15),
            "table": (0.72, 0.6, 0.45), "surface": (0.55, 0.42, 0.3), "floor": (0.6, 0.6, 0.62)}
@@ -150,6 +158,13 @@ def render_available() -> bool:
     except Exception:  # "failed to find a rendering device" and the like
         return False
     return True
+
+
+def _pair_friction(mu: float, mu_object: float, is_object: bool = False) -> float:
+    """The PhysX material coefficient that makes PhysX's average of a contact pair equal
+    pybullet's product: 0 for the object, ``2 * mu_object * mu`` for anything else (whose
+    average with the object's 0 is ``mu_object * mu``)."""
+    return 0.0 if is_object else 2.0 * float(mu_object) * float(mu)
 
 
 @hookimpl
@@ -276,6 +291,7 @@ class _Scene:
         offset = QUERY_CONTACT_OFFSET if kinematic else CONTACT_OFFSET
         self._contact_offset = offset
         self._tmpdir = tmpdir
+        self._mu_object = float(task.object.friction)
 
         # ---------------------------------------------------------------- robot
         text = urdf_text()
@@ -288,7 +304,8 @@ class _Scene:
         urdf.write_text(absolute_mesh_paths(text))
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
-        loader.set_material(ROBOT_FRICTION, ROBOT_FRICTION, RESTITUTION)
+        mu = _pair_friction(ROBOT_FRICTION, self._mu_object)
+        loader.set_material(mu, mu, RESTITUTION)
         try:
             self.robot = loader.load(str(urdf))
         except Exception as exc:  # SAPIEN raises plain Exceptions from its loader
@@ -349,7 +366,7 @@ class _Scene:
             self.surface_bodies.append(top)
             self.surface_labels[s.name] = [label]
         if not kinematic:
-            material = px.PhysxMaterial(0.5, 0.5, RESTITUTION)
+            material = self._material(FLOOR_FRICTION)
             floor = self.scene.add_ground(0.0, render=self.render, material=material)
             comp = floor.find_component_by_type(px.PhysxRigidStaticComponent)
             groups["floor"] = [comp]
@@ -373,8 +390,11 @@ class _Scene:
 
     # ------------------------------------------------------------------ building
 
-    def _material(self, friction: float):
-        return self._px.PhysxMaterial(float(friction), float(friction), RESTITUTION)
+    def _material(self, friction: float, is_object: bool = False):
+        """A PhysX material with ``friction`` as pybullet's lateral friction (see
+        :func:`_pair_friction`): the object's own material, or anything else's."""
+        mu = _pair_friction(friction, self._mu_object, is_object)
+        return self._px.PhysxMaterial(mu, mu, RESTITUTION)
 
     def _set_friction(self, link, friction: float) -> None:
         for shape in link.get_collision_shapes():
@@ -417,7 +437,7 @@ class _Scene:
         its density spread uniformly over the collision shapes, or a kinematic one (query)."""
         sapien, px = _sapien()
         spec, shape = task.object, task.object.shape
-        mat = self._material(spec.friction)
+        mat = self._material(spec.friction, is_object=True)
         color = list(spec.color)
         b = self.scene.create_actor_builder()
         if isinstance(shape, Cuboid):
