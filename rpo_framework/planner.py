@@ -184,7 +184,7 @@ def plan(
                 if ctx is None:
                     ctx = SampleContext(step=t, last=last, rng=rng, surfaces=surfaces or {},
                                         surface_points=surface_points or {}, target_surface=spec.target_surface,
-                                        fixed_subgoal=_final_subgoal(goals, node.cloud.T_from_root) if last else None,
+                                        fixed_subgoal=_final_subgoal(goals, node.cloud.T_from_root, rng) if last else None,
                                         backend=backend)
                     ctx_for[id(node)] = ctx
                 reason = _failed_precondition(spec.preconditions, node.cloud, ctx)
@@ -230,12 +230,24 @@ def plan(
                           "failures": {m.value: c for m, c in stats.failures.items()}})
 
 
-def _final_subgoal(goals: np.ndarray, T_from_root: np.ndarray) -> np.ndarray:
-    """The last step's subgoal ``T_des · T_from_root^-1`` for the desired transform of
-    ``goals`` (K, 4, 4) that needs the smallest rotation (the first on ties)."""
+#: Goal alternatives whose rotation from a node is within this of the smallest are ties.
+GOAL_TIE_DEG = 1.0
+
+
+def _final_subgoal(goals: np.ndarray, T_from_root: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The last step's subgoal ``T_des · T_from_root^-1`` for one of the desired transforms
+    ``goals`` (K, 4, 4, the goal's symmetric equivalents): the one that needs the smallest
+    rotation, or, among those within :data:`GOAL_TIE_DEG` of it, one drawn with ``rng``.
+
+    Two equivalents of a symmetric box often need the same rotation to within a hair, and
+    which is smaller then depends on a settling tilt of 1e-4 rad; they may differ in
+    reachability entirely (one needs the palms where the arm cannot go), so every node
+    draws among the ties and the search sees all of them."""
     T = goals @ invert(T_from_root)
-    cos = (np.trace(T[:, :3, :3], axis1=1, axis2=2) - 1) / 2
-    return T[int(np.argmax(np.round(cos, 9)))]
+    cos = np.clip((np.trace(T[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    angle = np.degrees(np.arccos(cos))
+    ties = np.flatnonzero(angle <= angle.min() + GOAL_TIE_DEG)
+    return T[int(ties[0] if len(ties) == 1 else rng.choice(ties))]
 
 
 def _failed_precondition(preconditions: Sequence[Precondition], cloud: CloudState, ctx: SampleContext) -> str | None:

@@ -127,3 +127,21 @@ def test_final_step_aims_at_the_equivalent_goal_nearest_in_rotation():
 def test_empty_skeleton_is_an_error():
     with pytest.raises(ValueError):
         plan(cube_cloud(), np.eye(4), [], None)
+
+
+def test_last_step_draws_among_goal_alternatives_that_tie():
+    """Two symmetric goal equivalents within a hair of the same rotation are both drawn (a
+    1e-4 rad settling tilt must not decide which the search may use); a clear winner is
+    always taken."""
+    from rpo_framework.geometry import make_transform, rotation_about
+    from rpo_framework.planner import _final_subgoal
+
+    a = make_transform(rotation_about([0, 1, 0], np.radians(98.0)), [0.1, 0, 0])
+    b = make_transform(rotation_about([1, 0, 0], np.radians(98.0 + 1e-4)), [0.1, 0, 0])
+    far = make_transform(rotation_about([0, 0, 1], np.radians(150.0)), [0.1, 0, 0])
+    rng = np.random.default_rng(0)
+    picks = [_final_subgoal(np.stack([a, b, far]), np.eye(4), rng) for _ in range(40)]
+    hits = {int(np.argmin([np.abs(p - g).max() for g in (a, b, far)])) for p in picks}
+    assert hits == {0, 1}
+    near = make_transform(rotation_about([0, 1, 0], np.radians(10.0)), [0.1, 0, 0])
+    assert all(np.allclose(_final_subgoal(np.stack([a, near]), np.eye(4), rng), near) for _ in range(10))
