@@ -1,15 +1,12 @@
 """Shipped tasks on the SAPIEN backend: `rpo run tasks/T.yaml --set backend=sapien` succeeds
 as on pybullet (the same goal, object, seed and default sampler).
 
-Measured with the task files as shipped (pull_grasp's goal pitching the box, rpy 0, 90, 0):
-grasp_pull plans in about 8 s and ends 0.02 cm / 0.2 deg off; pull_grasp_pull plans in about
-58 s (0.07 cm / 0.02 deg) and bookshelf in about 190 s, so they are not run here.
-pull_grasp is not in the list: on SAPIEN it finds no plan in its 300 s. Its goal has two
-symmetric equivalents that need the same rotation (98 deg) from every pulled node; the
-planner's last step takes the one with the larger rotation cosine, a near-tie that on
-pybullet a 1e-4 rad settling tilt of the box decides one way and on SAPIEN (the box rests
-flat) the other, and the grasp-reorient proposals for that one are infeasible on both
-backends (0 of 200 at the node of pybullet's plan, against 52-54 of 200 for the other).
+pull_grasp (planned in about 5 s on SAPIEN) and grasp_pull (about 8 s) run here;
+pull_grasp_pull (about 70 s) and bookshelf (a few minutes) are left to the closing
+measurements to keep the suite within its time. pull_grasp used to find no plan on SAPIEN:
+its goal has two symmetric equivalents that need the same rotation from every pulled node,
+a near-tie that a 1e-4 rad settling tilt decided differently per backend, and only one of
+them is reachable; the planner now draws among such ties (``planner.GOAL_TIE_DEG``).
 """
 
 import json
@@ -21,8 +18,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-pytest.importorskip("sapien")
-
 
 def rpo(*args, timeout=900):
     return subprocess.run([sys.executable, "-m", "rpo_framework.cli", *args], capture_output=True, text=True,
@@ -30,7 +25,7 @@ def rpo(*args, timeout=900):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task", ["grasp_pull"])
+@pytest.mark.parametrize("task", ["pull_grasp", "grasp_pull"])
 def test_shipped_task_succeeds_on_sapien(tmp_path, task):
     r = rpo("run", f"tasks/{task}.yaml", "--set", "backend=sapien", "--json", "--out", str(tmp_path / "out"))
     assert r.returncode == 0, r.stderr[-2000:]
