@@ -1,7 +1,7 @@
 """Acceptance tests of the simulator backends, written against the Backend/Robot interfaces.
 
-Every test runs for each name in ``BACKENDS`` (pybullet and SAPIEN; SAPIEN's are skipped
-where it is not installed, ``pip install 'rpo[sapien]'``). A backend is looked up in the
+Every test runs for each name in ``BACKENDS`` (pybullet and SAPIEN; both come with the
+test extra, and a missing simulator fails its tests). A backend is looked up in the
 plugin registry (entry points), so these tests also check its registration. Only interface
 methods are used, so another simulator's backend can be added to the list unchanged.
 """
@@ -24,7 +24,7 @@ BACKENDS = ["pybullet", "sapien"]
 #: Where each backend's plugin module lives, installed (rpo_plugins) or in the source tree.
 _MODULES = {"pybullet": ("rpo_plugins.backends.pybullet_backend", "plugins.backends.pybullet_backend"),
             "sapien": ("rpo_plugins.backends.sapien_backend", "plugins.backends.sapien_backend")}
-#: Simulators a backend needs; its tests are skipped where the module is missing.
+#: Simulators a backend needs; its tests fail where the module is missing.
 _SIMULATORS = {"pybullet": "pybullet", "sapien": "sapien"}
 
 
@@ -82,7 +82,7 @@ def _backend_class(name: str) -> type:
 @pytest.fixture(params=BACKENDS)
 def backend_name(request) -> str:
     if importlib.util.find_spec(_SIMULATORS[request.param]) is None:
-        pytest.skip(f"{_SIMULATORS[request.param]} is not installed")
+        pytest.fail(f"{_SIMULATORS[request.param]} is missing: the test extra installs every backend's simulator")
     return request.param
 
 
