@@ -12,7 +12,6 @@ documented ``link_pose`` extra.
 
 from __future__ import annotations
 
-import importlib
 import xml.etree.ElementTree as ET
 from importlib import resources
 
@@ -21,10 +20,8 @@ import pytest
 
 from rpo_framework.geometry import make_transform
 from rpo_framework.task import TABLE_TOP_Z, parse_task
+from test_backends import BACKENDS, _backend_class
 
-BACKENDS = ["pybullet", "sapien"]
-_MODULES = {"pybullet": ("rpo_plugins.backends.pybullet_backend", "plugins.backends.pybullet_backend"),
-            "sapien": ("rpo_plugins.backends.sapien_backend", "plugins.backends.sapien_backend")}
 SUFFIX = {"left": "l", "right": "r"}
 
 #: Arm configurations (7 joint values in ``arm_joint_order``) with the tip frame at a
@@ -53,21 +50,6 @@ def palm_down(x: float, y: float, z: float, yaw_deg: float = 0.0) -> np.ndarray:
     z_axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
     y_axis = np.array([0.0, 0.0, 1.0])
     return make_transform(np.stack([np.cross(y_axis, z_axis), y_axis, z_axis], axis=1), [x, y, z])
-
-
-def _backend_class(name: str) -> type:
-    from rpo_framework.registry import get_registry
-
-    registry = get_registry()
-    if registry.has("backend", name):
-        return registry.get("backend", name)
-    for module_name in _MODULES[name]:  # entry points not loaded, or not pip-installed
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError:
-            continue
-        return next(c for c in module.rpo_register_backends() if c.name == name)
-    raise ImportError(f"cannot find the {name} backend plugin ({', '.join(_MODULES[name])})")
 
 
 @pytest.fixture(scope="module", params=BACKENDS)
