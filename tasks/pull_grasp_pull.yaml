@@ -16,6 +16,11 @@
 # few pulls reach the reorient region (21,089 precondition rejections in 120 s). The
 # goal pitches the box (rpy 0, 90, 0); until this version it rolled it sideways
 # (rpy 90, 0, 0), which the learned grasp-reorient does not propose (see pull_grasp).
+# Re-measured after the robot's convex-hull collision model, 8 start configurations in
+# FeasibleMotion and the tie-aware choice of the goal's symmetric equivalents (seed 0 only):
+#   gat_cvae: pybullet plan 154-159 s, 0.04-0.15 cm; SAPIEN (--set backend=sapien) plan
+#   69 s, 0.14 cm / 0.5 deg. (Between the collision-model change and the tie fix seed 0
+#   found no plan in 300 s.) The 5-seed sweep above is from before these changes.
 name: pull_grasp_pull
 backend: pybullet
 surfaces:
