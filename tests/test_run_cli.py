@@ -50,17 +50,17 @@ def test_unknown_task_file():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", ["grasp_pull", "pull_grasp", "pull_grasp_pull", "bookshelf"])
-def test_shipped_task_succeeds(tmp_path, task):
-    r = rpo("run", f"tasks/{task}.yaml", "--json", "--out", str(tmp_path / "out"))
-    data = json.loads(r.stdout)
+def test_shipped_task_succeeds(shipped_runs, task):
+    r, out = shipped_runs[(task, "pybullet")]  # rpo run tasks/TASK.yaml --json --out OUT
     assert r.returncode == 0, r.stderr[-2000:]
+    data = json.loads(r.stdout)
     assert data["plan_found"] and data["success"]
     assert data["pose_error_cm"] <= 3.0 and data["pose_error_deg"] <= 20.0
     assert {"task", "seed", "planning_time_s", "samples", "failures", "steps"} <= set(data)
     skeleton = [s if isinstance(s, str) else s["skill"]
                 for s in yaml.safe_load((ROOT / "tasks" / f"{task}.yaml").read_text())["skeleton"]]
     assert [s["skill"] for s in data["steps"]] == skeleton
-    files = {p.name for p in (tmp_path / "out").iterdir()}
+    files = {p.name for p in out.iterdir()}
     assert {"plan.json", "stats.json", "scene_0_before.png"} <= files
     assert sum(f.startswith("plan_") and f.endswith(".png") for f in files) == len(skeleton)
     assert sum(f.startswith("scene_") for f in files) == len(skeleton) + 1

@@ -1,7 +1,8 @@
 """Shipped tasks on the SAPIEN backend: `rpo run tasks/T.yaml --set backend=sapien` succeeds
 as on pybullet (the same goal, object, seed and default sampler).
 
-pull_grasp (planned in about 5 s on SAPIEN) and grasp_pull (about 8 s) run here;
+pull_grasp (planned in about 5 s on SAPIEN) and grasp_pull (about 8 s) run here, in the
+batch of shipped-task runs that ``tests/plugins/shipped_runs.py`` makes two at a time;
 pull_grasp_pull (about 70 s) and bookshelf (a few minutes) are left to the closing
 measurements to keep the suite within its time. pull_grasp used to find no plan on SAPIEN:
 its goal has two symmetric equivalents that need the same rotation from every pulled node,
@@ -10,24 +11,14 @@ them is reachable; the planner now draws among such ties (``planner.GOAL_TIE_DEG
 """
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def rpo(*args, timeout=900):
-    return subprocess.run([sys.executable, "-m", "rpo_framework.cli", *args], capture_output=True, text=True,
-                          cwd=ROOT, timeout=timeout)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", ["pull_grasp", "grasp_pull"])
-def test_shipped_task_succeeds_on_sapien(tmp_path, task):
-    r = rpo("run", f"tasks/{task}.yaml", "--set", "backend=sapien", "--json", "--out", str(tmp_path / "out"))
+def test_shipped_task_succeeds_on_sapien(shipped_runs, task):
+    r, _ = shipped_runs[(task, "sapien")]  # rpo run tasks/TASK.yaml --set backend=sapien --json
     assert r.returncode == 0, r.stderr[-2000:]
     data = json.loads(r.stdout)
     assert data["plan_found"] and data["success"]
