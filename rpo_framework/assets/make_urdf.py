@@ -8,9 +8,9 @@ Usage::
 ``FACTS.yaml`` is the project's robot fact sheet (joint origins, axes, limits, damping,
 link extents, palm and table geometry); ``HULLS.yaml`` holds the convex hulls of the arm
 links (in each link's frame, one hull for both arms) and of horizontal slabs of the robot
-body (in the ``yumi_body`` frame). The developers' copies are
-``/work/shared/reference/yumi_palms_facts.yaml`` and ``.../yumi_collision_hulls.yaml``;
-nothing reads them at run time. ``OUT.urdf`` defaults to ``yumi_palms.urdf`` beside this
+body (in the ``yumi_body`` frame). Both are reference files the developers keep outside
+the package (``yumi_palms_facts.yaml``, ``yumi_collision_hulls.yaml``); nothing reads them
+at run time, only this script, run by hand. ``OUT.urdf`` defaults to ``yumi_palms.urdf`` beside this
 script; the meshes are written to ``meshes/`` beside it (``*.obj`` there are replaced).
 The generated description is the one the simulator backends load:
 
