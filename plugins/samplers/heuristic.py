@@ -103,6 +103,9 @@ class HeuristicSampler(Sampler):
         if unknown:
             raise RpoError(f"heuristic sampler: unknown settings {sorted(unknown)}; known: {sorted(_SETTINGS)}")
         super().__init__(**{**_SETTINGS, **settings})
+        if self.settings["pull_target"] not in ("absolute", "relative"):
+            raise RpoError(f"heuristic sampler: pull_target must be 'absolute' or 'relative', "
+                           f"got {self.settings['pull_target']!r}")
         self._models: dict[tuple, ObjectSurface] = {}
 
     # ---------------------------------------------------------------------- per-object model

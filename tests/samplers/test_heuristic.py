@@ -179,3 +179,10 @@ def test_pull_targets_are_absolute_with_any_yaw():
     moved = np.array([transform_points(p.T_o, pts).mean(0)[:2] for p in out])
     assert np.linalg.norm(moved - pts.mean(0)[:2], axis=1).max() > 0.2  # beyond the old 15 cm
     assert moved[:, 0].min() >= 0.22 - 1e-9 and moved[:, 0].max() <= 0.55 + 1e-9
+
+
+def test_an_unknown_pull_target_is_a_user_error():
+    from rpo_framework.errors import RpoError
+
+    with pytest.raises(RpoError, match="pull_target must be 'absolute' or 'relative'"):
+        HeuristicSampler(pull_target="absolut")
