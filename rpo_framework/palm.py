@@ -30,3 +30,22 @@ def palm_frame(normal: np.ndarray, front_hint: np.ndarray) -> np.ndarray:
     z = front_hint - y * (front_hint @ y)
     z /= np.linalg.norm(z)
     return np.column_stack([np.cross(y, z), y, z])
+
+
+def in_plane_fronts(u: np.ndarray, v: np.ndarray, m: int, rng: np.random.Generator) -> np.ndarray:
+    """``(m, 3)`` palm fronts in the plane of the orthonormal ``u``, ``v`` (a face's plane):
+    ``m`` equal steps of the full circle at a random phase, in random order."""
+    ang = rng.uniform(0, 2 * np.pi / m) + 2 * np.pi * rng.permutation(m) / m
+    return np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v
+
+
+def palms_clear(p: np.ndarray, normal: np.ndarray, fronts: np.ndarray, T_o: np.ndarray,
+                start_z: float, goal_z: float) -> np.ndarray:
+    """For each front (``(m, 3)``) of a palm touching ``p`` on a face of outward ``normal``:
+    whether its lowest corner stays at or above ``start_z`` now and ``goal_z`` after the
+    object's move ``T_o`` (the palm moves with the object)."""
+    xs = np.cross(normal, fronts)  # tip frame [x, y, z] = [normal x front, normal, front]
+    c = PALM_CORNERS
+    world = p + c[None, :, 0:1] * xs[:, None] + c[None, :, 1:2] * normal + c[None, :, 2:3] * fronts[:, None]
+    moved = world @ T_o[:3, :3].T + T_o[:3, 3]
+    return (world[..., 2].min(axis=1) >= start_z) & (moved[..., 2].min(axis=1) >= goal_z)

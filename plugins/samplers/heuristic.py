@@ -42,7 +42,7 @@ from rpo_framework.geometry import (ObjectSurface, icp, invert, make_transform, 
                                     rotation_about, rotation_between, transform_points, transform_vectors)
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import lowest_palm_z, palm_frame
+from rpo_framework.palm import in_plane_fronts, palm_frame, palms_clear
 
 _SETTINGS = {
     "max_translation": 0.15,  # m, push subgoals (and pulls with pull_target "relative")
@@ -82,15 +82,12 @@ def _in_plane_direction(normal: np.ndarray, rng: np.random.Generator, max_deg: f
     return rotation_about(normal, ang) @ d
 
 
-def _in_plane_directions(normal: np.ndarray, rng: np.random.Generator, m: int) -> np.ndarray:
-    """``m`` unit vectors orthogonal to ``normal``, equal steps of the full circle at a random
-    phase, in random order."""
+def _face_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two orthonormal vectors spanning the plane orthogonal to ``normal``."""
     a = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     u = np.cross(normal, a)
     u /= np.linalg.norm(u)
-    v = np.cross(normal, u)
-    ang = rng.uniform(0, 2 * np.pi / m) + 2 * np.pi * rng.permutation(m) / m
-    return np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v
+    return u, np.cross(normal, u)
 
 
 class HeuristicSampler(Sampler):
@@ -279,12 +276,11 @@ class HeuristicSampler(Sampler):
             for arm, p, nrm in (("left", pl, nl), ("right", pr, nr)):
                 # each palm's in-plane angle from a grid over the full circle (random phase and
                 # order); the first whose palm clears the surfaces at the start and the goal
-                for front in _in_plane_directions(nrm, rng, int(s["palm_angles"])):
-                    T = make_transform(palm_frame(nrm, front), p)
-                    if lowest_palm_z(T) > from_z + s["palm_clearance"] and \
-                            lowest_palm_z(T_o @ T) > surf.top_z + s["palm_clearance"]:
-                        T_pc[arm] = T
-                        break
+                fronts = in_plane_fronts(*_face_axes(nrm), int(s["palm_angles"]), rng)
+                ok = np.flatnonzero(palms_clear(p, nrm, fronts, T_o, from_z + s["palm_clearance"],
+                                                surf.top_z + s["palm_clearance"]))
+                if ok.size:
+                    T_pc[arm] = make_transform(palm_frame(nrm, fronts[ok[0]]), p)
             if len(T_pc) == 2:
                 return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name,
                                    info={"plane": k, "turn_deg": 180 if flip else 90})

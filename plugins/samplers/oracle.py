@@ -56,7 +56,7 @@ from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import PALM_CORNERS, palm_frame
+from rpo_framework.palm import in_plane_fronts, palm_frame, palms_clear
 
 _SETTINGS: dict[str, Any] = {
     "max_translation": None,  # m, pull subgoals: None = an absolute target anywhere in the workspace
@@ -333,22 +333,13 @@ class OracleSampler(Sampler):
         """Tip poses at ``p`` on a face of normal ``n`` for ``palm_angles`` in-plane angles (a
         random phase, random order) whose palm clears both surfaces at the start and the goal."""
         s = self.settings
-        m = int(s["palm_angles"])
-        ang = rng.uniform(0, 2 * np.pi / m) + 2 * np.pi * rng.permutation(m) / m
-        fronts = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v  # in the face's plane
-        ok = np.ones(m, bool)
+        fronts = in_plane_fronts(u, v, int(s["palm_angles"]), rng)
+        ok = palms_clear(p, n, fronts, T_o, surf_from.top_z + s["palm_clearance"], surf_to.top_z + s["palm_clearance"])
         if s["front_max_deg"] < 180.0:
             pref = np.asarray(s["front_axis"], float)
             pref = pref / np.linalg.norm(pref)
             cos_max = np.cos(np.radians(s["front_max_deg"]))
             ok &= (fronts @ pref >= cos_max) & ((fronts @ T_o[:3, :3].T) @ pref >= cos_max)
-        # palm corners at each angle: tip frame [x, y, z] = [n x front, n, front]
-        xs = np.cross(n, fronts)
-        corners = PALM_CORNERS
-        world = p + corners[None, :, 0:1] * xs[:, None] + corners[None, :, 1:2] * n + corners[None, :, 2:3] * fronts[:, None]
-        ok &= world[..., 2].min(axis=1) >= surf_from.top_z + s["palm_clearance"]
-        moved = world @ T_o[:3, :3].T + T_o[:3, 3]
-        ok &= moved[..., 2].min(axis=1) >= surf_to.top_z + s["palm_clearance"]
         if not ok.any():
             self.rejections["palm clearance at the start or the goal"] += 1
         return [make_transform(palm_frame(n, fronts[i]), p) for i in np.flatnonzero(ok)]
