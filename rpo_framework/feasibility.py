@@ -29,8 +29,14 @@ model's, else finite differences of FK), robot collisions along the path (with t
 moved along its path while it is carried) and, for segments that carry the object through
 the air, the object's own clearance from the support surfaces. When tracking a segment
 fails, it is retried with seeds interpolated towards IK solutions at the segment's far
-end, and the whole path from the next start configuration (``start_attempts``). Any
-failure is :attr:`~rpo_framework.interfaces.FailureMode.INFEASIBLE_PATH`.
+end, and the whole path from the next start configuration (``start_attempts``). When the
+path fails from all of them, the first ``layer_starts`` are tried again with a layered
+search through each waypoint's IK solutions (:func:`_track_layers`): one start
+configuration's tracked branch can run into a joint limit in the middle of a carry although
+every waypoint is reachable (on the skills benchmark's stream this was most of the
+grasp-reorient rejections). Any failure is
+:attr:`~rpo_framework.interfaces.FailureMode.INFEASIBLE_PATH`; its reason is the first
+tracking failure.
 
 The check leaves the world exactly as it found it: collision queries see the object where
 the motion puts it through the robot's ``object_at(T)`` override when it has one (the
@@ -52,7 +58,7 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from .geometry import invert, transform_points
+from .geometry import invert, slerp_rotations, transform_points
 from .interfaces import Backend, FailureMode, Feasibility, Robot
 
 Pair = tuple[str, str]
@@ -183,6 +189,11 @@ class FeasibilitySettings:
             stage 2 tries the whole path from before it gives up.
         segment_retries: when tracking a segment fails, how many IK solutions at its far
             end it is tracked towards again.
+        layer_width: when that fails too, the segment is searched through layers of IK
+            solutions (:func:`_track_layers`) keeping this many per waypoint (0: no search).
+        layer_global: global IK solutions added to each layer of that search.
+        layer_starts: when tracking fails from all ``start_attempts`` start
+            configurations, the layered search runs from the first this many of them.
     """
 
     max_joint_jump: float = 0.6
@@ -194,6 +205,9 @@ class FeasibilitySettings:
     fd_step: float = 1e-4
     start_attempts: int = 8
     segment_retries: int = 2
+    layer_width: int = 8
+    layer_global: int = 6
+    layer_starts: int = 3
 
 
 # ------------------------------------------------------------------------------- helpers
@@ -763,21 +777,28 @@ def _check(motion: CartesianMotion, robot: Robot, world: _World, backend: Backen
 
     # ------------------------------------------------------------------ stage 2
     # The whole path from the best start configuration; when it fails, from the next ones.
+    # Tracking first; then, from the first ``layer_starts`` of them, the layered search.
     failure = None
+    tried = []
     for attempt in range(max(1, st.start_attempts)):
         if attempt > 0:
             q_start = next(start_iter, None)
             if q_start is None:
                 break
-        result = _path(motion, robot, world, backend, st, q_start)
+        tried.append(q_start)
+        result = _path(motion, robot, world, backend, st, q_start, layers=False)
         if result is None:
             return Feasibility.success(motion)
         failure = failure or result
+    if st.layer_width > 0:
+        for q_start in tried[: st.layer_starts]:
+            if _path(motion, robot, world, backend, st, q_start, layers=True) is None:
+                return Feasibility.success(motion)
     return failure
 
 
 def _path(motion: CartesianMotion, robot: Robot, world: _World, backend: Backend, st: FeasibilitySettings,
-          q_start: np.ndarray) -> Feasibility | None:
+          q_start: np.ndarray, layers: bool = False) -> Feasibility | None:
     """Stage 2 from ``q_start``; ``None`` when the path is feasible (``seg.q`` filled)."""
     arms = motion.arms
     segs = motion.segments
@@ -800,6 +821,11 @@ def _path(motion: CartesianMotion, robot: Robot, world: _World, backend: Backend
                 if not isinstance(Q2, str):
                     Q = Q2
                     break
+        if isinstance(Q, str) and layers:
+            # Still none: search the IK solutions of every waypoint, layer by layer.
+            Q2 = _track_layers(robot, arms, seg, prev, direction, st, lo, hi)
+            if not isinstance(Q2, str):
+                Q = Q2
         if isinstance(Q, str):
             return Feasibility.failure(FailureMode.INFEASIBLE_PATH, Q, 2)
         solved[i] = Q
@@ -888,6 +914,87 @@ def _track(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarr
         Q[k] = q_k
         q_prev = q_k
     return Q
+
+
+def _midpose(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The pose halfway between ``A`` and ``B`` (linear translation, slerp)."""
+    T = np.eye(4)
+    T[:3, :3] = slerp_rotations(A[:3, :3], B[:3, :3], np.array([0.5]))[0]
+    T[:3, 3] = 0.5 * (A[:3, 3] + B[:3, 3])
+    return T
+
+
+def _track_layers(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarray, direction: int,
+                  st: FeasibilitySettings, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | str:
+    """One segment as a search through layers of IK solutions, one layer per waypoint.
+
+    Tracking from one configuration follows one branch of the arm's self-motion, and a
+    turn of the wrist can drive that branch into a joint limit although every waypoint is
+    reachable. Here each arm's layer ``k`` holds the local IK answers seeded from the
+    nodes of layer ``k - 1`` and a few global solutions (:func:`ik_candidates`), within the
+    joint limits; a node joins when some node before it is within ``max_joint_jump`` and,
+    for a jump over ``EXEC_JUMP``, the pose halfway between the two waypoints is solved
+    within ``EXEC_JUMP`` of the joint midpoint from it (as execution densifies the path).
+    Each layer keeps the ``layer_width`` nodes whose largest jump so far is smallest; the
+    path ends at the best node of the last layer. The arms are searched independently
+    (collisions are checked on the result, as for :func:`_track`)."""
+    W = seg.n_waypoints
+    idxs = list(range(1, W)) if direction > 0 else list(range(W - 2, -1, -1))
+    near = 0 if direction > 0 else W - 1
+    Q = np.repeat(np.asarray(prev, float)[None], W, axis=0)
+    for arm in arms:
+        sl = robot.arm_slice(arm)
+        lo_a, hi_a = lo[sl], hi[sl]
+        nodes, cost = [np.asarray(prev, float)[sl]], [0.0]
+        history: list[tuple[list[np.ndarray], list[int]]] = []
+        k_prev = near
+        for k in idxs:
+            T = seg.palm[arm][k]
+            cands = [_local_ik(robot, arm, T, q) for q in nodes]
+            cands += list(itertools.islice(ik_candidates(robot, arm, T, nodes[0], st.layer_global + 1),
+                                           st.layer_global + 1))
+            mid = None
+            found: list[tuple[float, np.ndarray, int]] = []
+            for c in cands:
+                if c is None or np.any(c < lo_a) or np.any(c > hi_a):
+                    continue
+                if any(np.max(np.abs(c - f)) < 0.02 for _, f, _ in found):
+                    continue
+                for pi in np.argsort([_jump(q, c) for q in nodes], kind="stable"):
+                    q = nodes[pi]
+                    j = _jump(q, c)
+                    if j > st.max_joint_jump:
+                        break
+                    if j > EXEC_JUMP:
+                        mid = _midpose(seg.palm[arm][k_prev], T) if mid is None else mid
+                        q_mid = 0.5 * (q + c)
+                        sol = _local_ik(robot, arm, mid, q_mid)
+                        if sol is None or np.max(np.abs(sol - q_mid)) >= EXEC_JUMP:
+                            continue
+                    found.append((max(cost[pi], j), c, int(pi)))
+                    break
+            if not found:
+                return f"{seg.label}: {arm} waypoint {k}/{W - 1}: no IK solution continues the path"
+            found.sort(key=lambda t: t[0])
+            found = found[: st.layer_width]
+            history.append((nodes, [f[2] for f in found]))
+            nodes, cost = [f[1] for f in found], [f[0] for f in found]
+            k_prev = k
+        # back from the best node of the last layer
+        pick = 0
+        path = [nodes[pick]]
+        for layer_nodes, parents in reversed(history):
+            pick = parents[pick]
+            path.append(layer_nodes[pick])
+        path = path[::-1]  # path[n] belongs to waypoint near, then idxs[n - 1]
+        for n, k in enumerate([near] + idxs):
+            Q[k, sl] = path[n]
+    return Q
+
+
+#: rad: a joint change between checked waypoints above which :func:`_track_layers` checks
+#: the pose halfway (execution falls back to joint interpolation beyond this).
+EXEC_JUMP = 0.2
 
 
 def _object_pose_before(motion: CartesianMotion, seg_index: int) -> np.ndarray:
