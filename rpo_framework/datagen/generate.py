@@ -196,6 +196,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str 
     from ..registry import get_registry
 
     reg = get_registry()
+    t_start = time.perf_counter()
     kept: list[Sample] = []
     stats = ShardStats()
     seeds = shard_seeds(seed, shard, shard_size * max_attempts_factor)
@@ -224,6 +225,9 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str 
     entry = {"file": name, "shard": shard, "samples": len(kept), "stats": stats.as_dict(),
              "objects": sorted({s.object_id for s in kept})}
     data = shard_bytes(kept, arms, meta)
+    # compute time of this shard (in the manifest only: the shard file stays a pure
+    # function of the seed and the shard index)
+    entry["seconds"] = round(time.perf_counter() - t_start, 1)
     if out_dir is None:
         return {**entry, "sha256": hashlib.sha256(data).hexdigest(), "data": data}
     return {**entry, "sha256": write_bytes(Path(out_dir) / name, data)}

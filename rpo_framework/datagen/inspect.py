@@ -47,4 +47,8 @@ def summarize(folder: Path) -> dict[str, Any]:
         "kept_per_attempt": st.get("kept", 0) / att, "failures": st.get("failures", {}),
         "mask_fraction": desc(masks), "T_o_translation_m": desc(trans), "T_o_rotation_deg": desc(angles),
         "corrupt_or_missing_shards": bad,
+        # summed compute time of the shards (one worker's seconds; manifests made before
+        # shards recorded it have none)
+        "compute_hours": (sum(e["seconds"] for e in man["shards"]) / 3600.0
+                          if man["shards"] and all("seconds" in e for e in man["shards"]) else None),
     }
