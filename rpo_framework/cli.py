@@ -158,7 +158,7 @@ def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional
 @app.command()
 def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate data for (e.g. pull_right)."),
             samples: int = typer.Option(1000, help="Kept samples to generate."),
-            out_dir: Optional[Path] = typer.Option(None, "--out", help="Dataset folder."),
+            out_dir: Optional[Path] = typer.Option(None, "--out", help="Dataset folder (with --export-view: the view file)."),
             workers: int = typer.Option(0, help="Local worker processes (default: all cores)."),
             executor: str = typer.Option("local", help="local | ray"),
             address: Optional[str] = typer.Option(None, help="Ray cluster address (default: a local Ray instance)."),
@@ -170,9 +170,21 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
                                                            help="Cuboid side lengths MIN MAX in metres (recorded in the manifest)."),
             oracle_set: Optional[List[str]] = typer.Option(None, "--oracle-set",
                                                            help="Oracle sampler setting KEY=VALUE (YAML value; recorded in the manifest); repeatable."),
-            inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit.")) -> None:
+            inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit."),
+            export_view: Optional[Path] = typer.Option(None, "--export-view",
+                                                       help="Write the training view of this dataset folder to --out (a *.view.npz file) and exit.")) -> None:
     """Generate self-supervised training data from real skill executions (oracle sampler)."""
     import os
+
+    if export_view is not None:
+        from .datagen.view import export_view as write_view
+
+        if out_dir is None:
+            raise RpoError("rpo datagen --export-view DIR needs --out FILE.view.npz")
+        info = write_view(export_view, out_dir)
+        out.print(f"wrote {info['path']}: {info['samples']} samples, {info['bytes'] / 2**20:.1f} MiB "
+                  f"(manifest sha256 {info['manifest_sha256'][:12]})")
+        return
 
     if inspect is not None:
         from .datagen.inspect import summarize
@@ -238,7 +250,7 @@ def _check_resumable(out_dir: Path) -> None:
 @app.command()
 def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g. pull_right)."),
           model: str = typer.Option("joint_mask", help="joint_mask | indep_mask | joint_trans | pointnet"),
-          data: List[Path] = typer.Option(..., help="Dataset folder made by rpo datagen (repeat to train on several)."),
+          data: List[Path] = typer.Option(..., help="Dataset folder made by rpo datagen, or its training view (*.view.npz); repeat to train on several."),
           out_dir: Optional[Path] = typer.Option(None, "--out", help="Run folder (default models/<model>/<skill>/, where the samplers look)."),
           epochs: int = typer.Option(100, help="Maximum epochs (early stopping on validation loss)."),
           batch_size: int = typer.Option(64, help="Batch size."),

@@ -15,15 +15,20 @@ from . import VARIANTS, default_run_dir, mirror_skill
 
 
 def _check_folder(data: Path, skill: str) -> None:
-    if not data.is_dir():
-        raise RpoError(f"data folder {data} does not exist")
-    manifest = data / "manifest.json"
-    if not manifest.is_file():
-        raise RpoError(f"{data} is not a dataset folder (no manifest.json); make one with 'rpo datagen'")
-    try:
-        recorded = json.loads(manifest.read_text()).get("skill", "")
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RpoError(f"{manifest}: unreadable ({exc})") from None
+    from ..datagen.view import is_view, read_view
+
+    if is_view(data):  # a training view (rpo datagen --export-view)
+        recorded = read_view(data)[1]["manifest"].get("skill", "")
+    else:
+        if not data.is_dir():
+            raise RpoError(f"data folder {data} does not exist")
+        manifest = data / "manifest.json"
+        if not manifest.is_file():
+            raise RpoError(f"{data} is not a dataset folder (no manifest.json); make one with 'rpo datagen'")
+        try:
+            recorded = json.loads(manifest.read_text()).get("skill", "")
+        except (OSError, json.JSONDecodeError) as exc:
+            raise RpoError(f"{manifest}: unreadable ({exc})") from None
     if skill not in (recorded, mirror_skill(recorded)):
         raise RpoError(f"{data} holds data of skill {recorded!r}; it can train {recorded!r}"
                        + (f" or {mirror_skill(recorded)!r}" if mirror_skill(recorded) != recorded else "")
@@ -35,8 +40,8 @@ def train_command(skill: str, model: str = "joint_mask", data: str | Path | Sequ
                   seed: int = 0, lr: float = 1e-3, val_fraction: float = 0.1, patience: int = 10,
                   progress: bool = True, threads: int | None = None, loss_weights: Sequence[str] | dict | None = None,
                   init_from: str | Path | None = None):
-    """Train ``model`` for ``skill`` on the dataset folder ``data`` (or several folders,
-    whose samples are concatenated: :class:`~rpo_framework.learning.data.SkillDataset`); returns the
+    """Train ``model`` for ``skill`` on the dataset folder or training view ``data`` (or
+    several, whose samples are concatenated: :class:`~rpo_framework.learning.data.SkillDataset`); returns the
     :class:`~rpo_framework.learning.train.TrainResult`.
 
     ``threads`` sets torch's intra-op threads (default: the CPUs available).

@@ -167,8 +167,28 @@ def reflect_sample(sample: Sample) -> Sample:
 OBJECT_ID_STRIDE = 10**12
 
 
+def _load_view(path: Path) -> dict[str, Any]:
+    """The arrays and metadata of one training view (:mod:`~rpo_framework.datagen.view`)."""
+    from ..datagen.view import read_view
+
+    a, meta = read_view(path)
+    manifest = meta["manifest"]
+    arms = list(manifest.get("arms") or [])
+    if not arms or any(x not in ARMS for x in arms):
+        raise RpoError(f"{path}: the view's manifest has no valid 'arms' (got {arms!r})")
+    if len(a["seed"]) == 0:
+        raise RpoError(f"{path}: the dataset has no samples")
+    return {"root": path, "manifest": manifest, "arms": arms, "skill": str(manifest.get("skill", "")),
+            "sha256": meta["manifest_sha256"], "points": a["points_ds"].astype(np.float64), "T_o": a["T_o"],
+            "T_pc": a["T_pc"], "mask": a["mask"].astype(bool), "object_id": a["object_id"].astype(np.int64)}
+
+
 def _load_folder(root: Path, verify: bool) -> dict[str, Any]:
-    """The arrays and metadata of one dataset folder."""
+    """The arrays and metadata of one dataset folder, or of a training view."""
+    from ..datagen.view import is_view
+
+    if is_view(root):
+        return _load_view(root)
     manifest = read_manifest(root)
     source_arms = list(manifest.get("arms") or [])
     if not source_arms or any(a not in ARMS for a in source_arms):
@@ -217,7 +237,8 @@ class SkillDataset(Dataset):
 
     Args:
         root (str or Path, or a list of them): Dataset folder(s) (``manifest.json`` and
-            shards). Several folders (e.g. runs with different ``--size-range``) must hold
+            shards) or training views (``*.view.npz``, :mod:`~rpo_framework.datagen.view`:
+            the same samples and data hash as their folder). Several folders (e.g. runs with different ``--size-range``) must hold
             the same skill, arms, cloud size and mask threshold; their samples are
             concatenated and the object ids of folder ``i`` offset by
             ``i * OBJECT_ID_STRIDE`` so that objects stay distinct in the split.
