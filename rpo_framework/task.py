@@ -25,7 +25,7 @@ import copy
 import functools
 import stat
 from pathlib import Path
-from typing import Annotated, Any, Iterable, Literal, Union
+from typing import Annotated, Any, Iterable, Literal, Mapping, Union
 
 import numpy as np
 import yaml
@@ -827,23 +827,31 @@ def _yaml_problem(exc: yaml.YAMLError) -> str:
     return problem if len(problem) <= 200 else problem[:197] + "..."
 
 
-def apply_overrides(raw: dict, overrides: Iterable[str]) -> dict:
-    """Apply ``dotted.key=value`` overrides (values parsed as YAML) to a raw task dict."""
+def apply_overrides(raw: dict, overrides: Iterable[str] | Mapping[str, Any]) -> dict:
+    """Apply overrides to a raw task dict: ``dotted.key=value`` strings (values parsed as
+    YAML, as ``--set`` gives them) or a mapping of dotted keys to values (used as they are).
+    List items are addressed by index (``skeleton.0``). Every bad override is reported in
+    one :class:`RpoError`."""
     data = copy.deepcopy(raw)
     problems = []
-    for item in overrides or ():
-        if "=" not in item:
-            problems.append(f"--set {item!r}: expected dotted.key=value")
-            continue
-        key, _, text = item.partition("=")
-        try:
-            value = safe_load_yaml(text) if text.strip() else ""
-        except yaml.YAMLError as exc:
-            problems.append(f"--set {key}: value is not valid YAML ({_yaml_problem(exc)})")
-            continue
+    label = "override" if isinstance(overrides, Mapping) else "--set"
+    items = overrides.items() if isinstance(overrides, Mapping) else (overrides or ())
+    for item in items:
+        if label == "override":
+            key, value = str(item[0]), copy.deepcopy(item[1])
+        else:
+            if "=" not in item:
+                problems.append(f"--set {item!r}: expected dotted.key=value")
+                continue
+            key, _, text = item.partition("=")
+            try:
+                value = safe_load_yaml(text) if text.strip() else ""
+            except yaml.YAMLError as exc:
+                problems.append(f"--set {key}: value is not valid YAML ({_yaml_problem(exc)})")
+                continue
         found = _non_finite(value, key.strip())
         if found:
-            problems.append(f"--set {found}")
+            problems.append(f"{label} {found}")
             continue
         parts = key.strip().split(".")
         node: Any = data
@@ -861,13 +869,13 @@ def apply_overrides(raw: dict, overrides: Iterable[str]) -> dict:
             else:
                 node[last] = value
         except (KeyError, IndexError, ValueError, TypeError):
-            problems.append(f"--set {key}: no such place in the task")
+            problems.append(f"{label} {key}: no such place in the task")
     if problems:
-        raise RpoError("invalid --set override", problems)
+        raise RpoError(f"invalid {label} override", problems)
     return data
 
 
-def parse_task(raw: Any, overrides: Iterable[str] = (), source: str = "task") -> Task:
+def parse_task(raw: Any, overrides: Iterable[str] | Mapping[str, Any] = (), source: str = "task") -> Task:
     """Validate a raw task mapping (after ``--set`` overrides) into a :class:`Task`."""
     if not isinstance(raw, dict):
         raise RpoError(f"{source}: invalid task", ["(top level): expected a mapping of keys to values"])
@@ -878,7 +886,7 @@ def parse_task(raw: Any, overrides: Iterable[str] = (), source: str = "task") ->
         raise RpoError(f"{source}: invalid task", _messages(err)) from None
 
 
-def load_task(path: str | Path, overrides: Iterable[str] = (), registry: Any = None) -> Task:
+def load_task(path: str | Path, overrides: Iterable[str] | Mapping[str, Any] = (), registry: Any = None) -> Task:
     """Read, validate and (given a registry) check plugin names of a YAML task file.
 
     Mesh paths are resolved relative to the task file.
