@@ -1,6 +1,9 @@
 """The ``rpo`` command line: plugins, validate, plan, run, datagen, train, eval single-step.
 
-Errors a user can cause are printed as one message (no traceback) with exit status 2.
+``plan``, ``run`` and ``validate`` are thin layers over the Python API
+(:mod:`rpo_framework.api`, re-exported as :mod:`rpo`): they parse options, show progress and
+print the report. Errors a user can cause are printed as one message (no traceback) with
+exit status 2.
 """
 
 from __future__ import annotations
@@ -63,22 +66,10 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Print a JSON lis
 @app.command()
 def validate(task: Path = typer.Argument(..., help="Task YAML file."), set_: Optional[List[str]] = SetOpt) -> None:
     """Check a task file (schema, references and plugin names); exit 2 listing every problem."""
-    from .registry import get_registry
-    from .task import load_task
+    from .api import load_task
 
-    t = load_task(task, set_ or [], registry=get_registry())
+    t = load_task(task, set_ or [])
     typer.echo(f"{task}: valid task {t.name!r} ({len(t.skeleton)} steps: {' -> '.join(t.skill_names())})")
-
-
-def _load(task: Path, set_: list[str] | None, seed: int | None):
-    from .registry import get_registry
-    from .task import load_task
-
-    if seed is not None and not 0 <= seed < 2**63:
-        raise RpoError(f"--seed must be a non-negative integer below 2**63, got {seed}")
-    reg = get_registry()
-    t = load_task(task, set_ or [], registry=reg)
-    return t, reg, (t.planner.seed if seed is None else seed)
 
 
 @contextlib.contextmanager
@@ -121,10 +112,12 @@ def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: 
 
 def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, execute: bool,
                        console: Console = err):
-    from .report import write_outputs
-    from .session import run_task
+    """``rpo.run`` with a live status line; the files go to ``--out`` or ``runs/<task>-<time>/``."""
+    from . import api
 
-    t, reg, seed = _load(task, set_, seed)
+    api.check_seed(seed, "--seed")
+    api.check_out_dir(out_dir)
+    t = api.load_task(task, set_ or [])
     out_dir = out_dir or Path("runs") / f"{t.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     with console.status(f"[bold]{t.name}[/]: building the scene…") as status:
         def progress(info: dict) -> None:
@@ -134,8 +127,8 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
         def on_step(o) -> None:
             status.update(f"[bold]{t.name}[/]: executed step {o.step + 1} ({o.skill})")
 
-        report = run_task(t, reg, seed=seed, execute=execute, progress=progress, on_step=on_step)
-    write_outputs(report, out_dir)
+        report = api.run(t, seed, execute=execute, progress=progress, on_step=on_step)
+    api.write_outputs(report, out_dir)
     return report, out_dir
 
 

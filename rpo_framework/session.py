@@ -3,7 +3,10 @@
 :func:`open_session` turns a validated :class:`~rpo_framework.task.Task` into live plugin
 instances (backend with its scene built, one :class:`~rpo_framework.planner.StepSpec` per
 skeleton step); :meth:`Session.plan` observes and runs Algorithm 1; :meth:`Session.execute`
-runs the plan in physics and measures the result against the goal.
+runs the plan in physics.
+:func:`plan_run` and :func:`execute_run` fill a :class:`RunReport` from those two halves in
+one open session (the Python API's ``rpo.plan`` and ``rpo.execute``), and measure the result
+against the goal; :func:`run_task` does both and closes the session.
 """
 
 from __future__ import annotations
@@ -200,31 +203,49 @@ def open_session(task: Task, registry: Registry | None = None, seed: int | None 
     return Session(task, registry, backend, steps, seed)
 
 
+def plan_run(session: Session, progress: Callable[[dict], None] | None = None) -> RunReport:
+    """Observe and plan in an open session: a report with the start and goal poses, the
+    picture before, the observation and the plan (nothing executed). The session stays open
+    for :func:`execute_run`."""
+    task = session.task
+    report = RunReport(task=task.name, seed=session.seed, plan=None, observation=None)
+    report.images["before"] = session.backend.render()
+    report.start_pose = session.backend.object_pose()
+    report.goal_pose = task.goal_poses(task.start_pose())[0]  # the nominal goal
+    plan_result, obs, _ = session.plan(progress)
+    report.plan, report.observation = plan_result, obs
+    return report
+
+
+def execute_run(session: Session, report: RunReport, on_step: Callable[[StepOutcome], None] | None = None,
+                progress: Callable[[dict], None] | None = None) -> RunReport:
+    """Execute the plan of ``report`` (from :func:`plan_run` in the same session) in physics
+    and measure the result against the goal; nothing happens when no plan was found."""
+    task, plan_result = session.task, report.plan
+    if plan_result is None or not plan_result.found:
+        return report
+    goals = task.goal_poses(task.start_pose())  # the nominal goal first, then its symmetric equivalents
+    report.executed = session.execute(plan_result, on_step, progress)
+    report.replans = session.replans
+    report.final_pose = session.backend.object_pose()
+    cm, deg = min((pose_error(report.final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
+    report.pose_error_cm, report.pose_error_deg = cm, deg
+    ex = task.execution
+    # every step of the skeleton ran and the object ends at the goal (a step that missed
+    # its subgoal and was recovered by replanning stays in the report)
+    last = report.executed[-1] if report.executed else None
+    report.success = (last is not None and last.step == len(plan_result.steps) - 1
+                      and cm <= ex.success_cm and deg <= ex.success_deg)
+    return report
+
+
 def run_task(task: Task, registry: Registry | None = None, seed: int | None = None, execute: bool = True,
              progress: Callable[[dict], None] | None = None,
              on_step: Callable[[StepOutcome], None] | None = None) -> RunReport:
     """Plan (and execute) a task; the report says whether the object reached the goal."""
     session = open_session(task, registry, seed)
     try:
-        report = RunReport(task=task.name, seed=session.seed, plan=None, observation=None)
-        report.images["before"] = session.backend.render()
-        report.start_pose = session.backend.object_pose()
-        goals = task.goal_poses(task.start_pose())  # the nominal goal first, then its symmetric equivalents
-        report.goal_pose = goals[0]
-        plan_result, obs, _ = session.plan(progress)
-        report.plan, report.observation = plan_result, obs
-        if plan_result.found and execute:
-            report.executed = session.execute(plan_result, on_step, progress)
-            report.replans = session.replans
-            report.final_pose = session.backend.object_pose()
-            cm, deg = min((pose_error(report.final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
-            report.pose_error_cm, report.pose_error_deg = cm, deg
-            ex = task.execution
-            # every step of the skeleton ran and the object ends at the goal (a step that missed
-            # its subgoal and was recovered by replanning stays in the report)
-            last = report.executed[-1] if report.executed else None
-            report.success = (last is not None and last.step == len(plan_result.steps) - 1
-                              and cm <= ex.success_cm and deg <= ex.success_deg)
-        return report
+        report = plan_run(session, progress)
+        return execute_run(session, report, on_step, progress) if execute else report
     finally:
         session.close()

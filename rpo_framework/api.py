@@ -1,0 +1,221 @@
+"""The Python API: load a task, plan it, execute the plan, write the run's files.
+
+Re-exported by the top-level package :mod:`rpo` (``import rpo``) and used by the CLI's
+``rpo plan`` / ``rpo run``, which are thin layers over :func:`run`. See ``docs/api.md``.
+
+Errors a user can cause (a bad task file, a bad override, an unknown plugin, a seed out of
+range) raise :class:`~rpo_framework.errors.RpoError` with
+one clear message, as the CLI prints them.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Union
+
+from .errors import RpoError
+from .planner import Plan
+from .registry import Registry, get_registry
+from .session import RunReport, Session, StepOutcome, execute_run, open_session, plan_run
+from .task import Task
+from .task import load_task as _load_task
+
+TaskLike = Union[Task, str, os.PathLike]
+Overrides = Union[Mapping[str, Any], Iterable[str], None]
+ProgressFn = Callable[[dict], None]
+StepFn = Callable[[StepOutcome], None]
+
+
+def registry() -> Registry:
+    """The process-wide plugin registry (backends, skills, samplers, preconditions found
+    through the ``rpo`` entry points), the one ``rpo plugins`` lists."""
+    return get_registry()
+
+
+def load_task(path: str | os.PathLike[str], overrides: Overrides = None, *, registry: Registry | None = None) -> Task:
+    """Read and validate a task file, as ``rpo validate`` does.
+
+    ``overrides`` change values before validation, like ``--set``: a mapping of dotted
+    keys to values (``{"planner.timeout_s": 60, "skeleton.0": "pull_left"}``, values used
+    as given) or a list of ``"dotted.key=value"`` strings (values parsed as YAML). Plugin
+    names are checked against ``registry`` (default: :func:`registry`). Raises
+    :class:`RpoError` listing every problem.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise RpoError(f"load_task: expected the path of a task file, got {type(path).__name__}")
+    if overrides is None:
+        overrides = ()
+    elif isinstance(overrides, (str, bytes)):
+        raise RpoError("load_task: overrides must be a mapping of dotted keys to values or a list of "
+                       f"'dotted.key=value' strings, not one string ({overrides!r})")
+    elif not isinstance(overrides, Mapping):
+        overrides = list(overrides)
+        bad = [o for o in overrides if not isinstance(o, str)]
+        if bad:
+            raise RpoError(f"load_task: each override must be a 'dotted.key=value' string, got {bad[0]!r}")
+    return _load_task(path, overrides, registry=registry or get_registry())
+
+
+class PlannedRun:
+    """What :func:`plan` returns: the plan and the simulation it was made in, still open
+    (the scene as it was observed), ready for :func:`execute`.
+
+    ``plan`` is the planner's :class:`~rpo_framework.planner.Plan` (``found``, ``steps``,
+    ``stats``, ``reason``), ``report`` the :class:`~rpo_framework.session.RunReport` so far
+    (nothing executed). Executing or :meth:`close` releases the simulator; so does leaving a
+    ``with`` block.
+    """
+
+    def __init__(self, session: Session, report: RunReport):
+        self._session: Session | None = session
+        self.task: Task = session.task
+        self.report = report
+
+    @property
+    def plan(self) -> Plan:
+        return self.report.plan
+
+    @property
+    def found(self) -> bool:
+        """Whether a plan reaching the goal was found."""
+        return bool(self.report.plan and self.report.plan.found)
+
+    @property
+    def seed(self) -> int:
+        return self.report.seed
+
+    @property
+    def closed(self) -> bool:
+        """Whether the simulator is released (after :func:`execute` or :meth:`close`)."""
+        return self._session is None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The plan as ``rpo plan --json`` prints it (without ``out``)."""
+        return self.report.as_dict()
+
+    def close(self) -> None:
+        """Release the simulator without executing (idempotent)."""
+        if self._session is not None:
+            session, self._session = self._session, None
+            session.close()
+
+    def __enter__(self) -> "PlannedRun":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self.closed else "open"
+        return f"<PlannedRun {self.task.name!r} seed {self.seed}: {'found' if self.found else 'no plan'}, {state}>"
+
+
+def check_seed(seed: Any, what: str = "seed") -> None:
+    """A planner seed is ``None`` (the task's) or an integer in [0, 2**63)."""
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63):
+        raise RpoError(f"{what} must be a non-negative integer below 2**63, got {seed!r}")
+
+
+def _as_task(task: TaskLike, reg: Registry) -> Task:
+    if isinstance(task, (str, os.PathLike)):
+        task = load_task(task, registry=reg)
+    elif not isinstance(task, Task):
+        raise RpoError(f"expected a Task (rpo.load_task) or the path of a task file, got {type(task).__name__}")
+    return task
+
+
+def plan(task: TaskLike, seed: int | None = None, *, registry: Registry | None = None,
+         progress: ProgressFn | None = None) -> PlannedRun:
+    """Build the task's scene, observe it and plan (the paper's Algorithm 1), as ``rpo
+    plan`` does.
+
+    ``task``: a :class:`Task` or the path of a task file. ``seed``: the planner seed
+    (default: the task's ``planner.seed``). ``progress`` is called
+    with ``{"pass", "step", "samples", "buffers", "elapsed_s"}`` while planning. Returns a
+    :class:`PlannedRun` whose simulator stays open for :func:`execute`.
+    """
+    check_seed(seed)
+    reg = registry or get_registry()
+    task = _as_task(task, reg)
+    session = open_session(task, reg, seed)
+    try:
+        report = plan_run(session, progress)
+    except BaseException:
+        session.close()
+        raise
+    return PlannedRun(session, report)
+
+
+def execute(planned: PlannedRun, *, out_dir: str | os.PathLike[str] | None = None, on_step: StepFn | None = None,
+            progress: ProgressFn | None = None) -> RunReport:
+    """Execute a :class:`PlannedRun` in physics, in the scene it was planned in, measure
+    the final pose against the goal and release the simulator.
+
+    When no plan was found nothing is executed (``success`` is false). ``on_step`` is
+    called with each executed step's :class:`StepOutcome`; ``progress`` as in :func:`plan`
+    while replanning. With ``out_dir`` the run's files are written there (see :func:`run`).
+    Returns the :class:`RunReport`. A :class:`PlannedRun` executes once.
+    """
+    if not isinstance(planned, PlannedRun):
+        raise RpoError(f"execute: expected what rpo.plan returns, got {type(planned).__name__}")
+    check_out_dir(out_dir)
+    session = planned._session
+    if session is None:
+        raise RpoError(f"execute: this plan of {planned.task.name!r} was already executed or closed; plan again")
+    try:
+        report = execute_run(session, planned.report, on_step, progress)
+    finally:
+        planned.close()
+    if out_dir is not None:
+        write_outputs(report, out_dir)
+    return report
+
+
+_execute = execute  # run() has an argument of that name
+
+
+def run(task: TaskLike, seed: int | None = None, *, out_dir: str | os.PathLike[str] | None = None,
+        execute: bool = True, registry: Registry | None = None,
+        progress: ProgressFn | None = None, on_step: StepFn | None = None) -> RunReport:
+    """Plan and execute a task, as ``rpo run`` does (``execute=False``: plan only, as
+    ``rpo plan``), and return the :class:`RunReport` (``success``, ``pose_error_cm`` /
+    ``_deg``, ``plan``, ``executed``, ``as_dict()``).
+
+    Arguments as in :func:`plan` and :func:`execute`. With ``out_dir``, ``plan.json``,
+    ``stats.json`` and the pictures are written there (the CLI passes
+    ``runs/<task>-<time>/`` unless ``--out`` is given); without it nothing is written.
+    """
+    check_out_dir(out_dir)
+    planned = plan(task, seed, registry=registry, progress=progress)
+    if execute:
+        return _execute(planned, out_dir=out_dir, on_step=on_step, progress=progress)
+    planned.close()
+    if out_dir is not None:
+        write_outputs(planned.report, out_dir)
+    return planned.report
+
+
+def write_outputs(report: RunReport, out_dir: str | os.PathLike[str]) -> Path:
+    """Write a report's files into ``out_dir`` (created if needed): ``plan.json``,
+    ``stats.json``, ``scene_0_before.png``, one ``scene_<k>_after_<skill>.png`` per
+    executed step and one ``plan_<k>_<skill>.png`` per planned step. Returns the folder."""
+    from .report import write_outputs as _write
+
+    check_out_dir(out_dir)
+    out = Path(out_dir)
+    try:
+        _write(report, out)
+    except OSError as exc:
+        raise RpoError(f"cannot write the run's files to {out}/: {exc.strerror or exc}") from None
+    return out
+
+
+def check_out_dir(out_dir: Any) -> None:
+    """An output folder that cannot be one fails before anything is planned (``None``: none)."""
+    if out_dir is None:
+        return
+    if not isinstance(out_dir, (str, os.PathLike)):
+        raise RpoError(f"out_dir: expected a folder path, got {type(out_dir).__name__}")
+    if Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise RpoError(f"output folder {out_dir} is a file, not a folder")
