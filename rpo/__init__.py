@@ -18,7 +18,7 @@ Reference: ``docs/api.md``.
 """
 
 from rpo_framework import __version__
-from rpo_framework.api import PlannedRun, execute, load_task, plan, registry, run, write_outputs
+from rpo_framework.api import PlannedRun, execute, load_task, plan, registry, run, task_schema, write_outputs
 from rpo_framework.errors import BackendUnavailable, RpoError
 from rpo_framework.hookspecs import hookimpl
 from rpo_framework.interfaces import ExecutionResult, SkillParams
@@ -30,7 +30,7 @@ from rpo_framework.task import Task
 __all__ = [
     "__version__",
     # functions
-    "load_task", "plan", "execute", "run", "registry", "write_outputs",
+    "load_task", "plan", "execute", "run", "registry", "task_schema", "write_outputs",
     # types
     "Task", "PlannedRun", "Plan", "PlanStep", "PlanStats", "SkillParams", "RunReport", "StepOutcome",
     "ExecutionResult", "Registry",

@@ -18,7 +18,7 @@ from .errors import RpoError
 from .planner import Plan
 from .registry import Registry, get_registry
 from .session import RunReport, Session, StepOutcome, execute_run, open_session, plan_run
-from .task import Task
+from .task import Task, task_schema  # noqa: F401  (task_schema is part of the API)
 from .task import load_task as _load_task
 
 TaskLike = Union[Task, str, os.PathLike]

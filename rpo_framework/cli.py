@@ -1,4 +1,4 @@
-"""The ``rpo`` command line: plugins, validate, plan, run, datagen, train, eval single-step.
+"""The ``rpo`` command line: plugins, validate, schema, plan, run, datagen, train, eval single-step.
 
 ``plan``, ``run`` and ``validate`` are thin layers over the Python API
 (:mod:`rpo_framework.api`, re-exported as :mod:`rpo`): they parse options, show progress and
@@ -70,6 +70,14 @@ def validate(task: Path = typer.Argument(..., help="Task YAML file."), set_: Opt
 
     t = load_task(task, set_ or [])
     typer.echo(f"{task}: valid task {t.name!r} ({len(t.skeleton)} steps: {' -> '.join(t.skill_names())})")
+
+
+@app.command()
+def schema() -> None:
+    """Print the JSON Schema of task files, for an editor's YAML extension (docs/tasks.md)."""
+    from .api import task_schema
+
+    typer.echo(json.dumps(task_schema(), indent=2))
 
 
 @contextlib.contextmanager

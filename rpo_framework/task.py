@@ -550,6 +550,19 @@ class PerceptionSettings(_Model):
     noise: NoiseSettings = Field(default_factory=NoiseSettings)
 
 
+def _or_a_name(what: str, inside: tuple[str, ...] = ()):
+    """JSON Schema of a list whose items may also be given as a bare name (the loader's
+    shorthand ``- pull_right`` for ``- {skill: pull_right}``), for editors (``rpo schema``)."""
+
+    def extra(schema: dict[str, Any]) -> None:
+        node = schema
+        for key in inside:
+            node = node[key]
+        node["items"] = {"anyOf": [{"type": "string", "description": f"a {what} name"}, node["items"]]}
+
+    return extra
+
+
 class Task(_Model):
     name: str
     description: str = ""
@@ -559,9 +572,11 @@ class Task(_Model):
     surfaces: list[Surface] = Field(default_factory=lambda: [Surface(name="table", kind="table")])
     object: ObjectSpec
     goal: GoalSpec
-    skeleton: list[SkeletonStep] = Field(min_length=1, max_length=MAX_SKELETON_STEPS)
+    skeleton: list[SkeletonStep] = Field(min_length=1, max_length=MAX_SKELETON_STEPS,
+                                         json_schema_extra=_or_a_name("skill"))
     samplers: SamplerChoice = Field(default_factory=SamplerChoice)
-    preconditions: dict[str, list[PreconditionChoice]] = Field(default_factory=dict)
+    preconditions: dict[str, list[PreconditionChoice]] = Field(
+        default_factory=dict, json_schema_extra=_or_a_name("precondition", inside=("additionalProperties",)))
     skill_settings: dict[str, dict[str, Any]] = Field(default_factory=dict)
     planner: PlannerSettings = Field(default_factory=PlannerSettings)
     execution: ExecutionSettings = Field(default_factory=ExecutionSettings)
@@ -912,6 +927,17 @@ def load_task(path: str | Path, overrides: Iterable[str] | Mapping[str, Any] = (
     if problems:
         raise RpoError(f"{path}: invalid task", problems)
     return task
+
+
+def task_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a task file, from the pydantic model: what
+    ``rpo schema`` prints, for editors' YAML extensions. It checks the structure (keys,
+    types, enumerations, numeric bounds); what needs the file's context (plugin names,
+    surface references, poses on their surfaces) only ``rpo validate`` checks."""
+    schema = Task.model_json_schema()
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rpo task",
+            "description": "An rpo task file (docs/tasks.md); check one fully with `rpo validate TASK`.",
+            **{k: v for k, v in schema.items() if k not in ("title", "description")}}
 
 
 def check_poses(task: Task) -> list[str]:

@@ -27,7 +27,7 @@ GRASP_PULL = ROOT / "tasks" / "grasp_pull.yaml"
 
 def test_rpo_reexports_the_objects_the_cli_uses():
     assert rpo.load_task is api.load_task and rpo.plan is api.plan and rpo.execute is api.execute
-    assert rpo.run is api.run
+    assert rpo.run is api.run and rpo.task_schema is api.task_schema
     assert rpo.RpoError is RpoError and rpo.Task is Task and rpo.RunReport is RunReport
     assert rpo.registry() is get_registry()
     assert rpo.__version__ == rpo_framework.__version__
