@@ -4,7 +4,7 @@ Re-exported by the top-level package :mod:`rpo` (``import rpo``) and used by the
 ``rpo plan`` / ``rpo run``, which are thin layers over :func:`run`. See ``docs/api.md``.
 
 Errors a user can cause (a bad task file, a bad override, an unknown plugin, a seed out of
-range) raise :class:`~rpo_framework.errors.RpoError` with
+range, ``gui=True`` without a display) raise :class:`~rpo_framework.errors.RpoError` with
 one clear message, as the CLI prints them.
 """
 
@@ -117,27 +117,30 @@ def check_seed(seed: Any, what: str = "seed") -> None:
         raise RpoError(f"{what} must be a non-negative integer below 2**63, got {seed!r}")
 
 
-def _as_task(task: TaskLike, reg: Registry) -> Task:
+def _as_task(task: TaskLike, reg: Registry, gui: bool) -> Task:
     if isinstance(task, (str, os.PathLike)):
         task = load_task(task, registry=reg)
     elif not isinstance(task, Task):
         raise RpoError(f"expected a Task (rpo.load_task) or the path of a task file, got {type(task).__name__}")
+    if gui:  # the backend opens its viewer (pybullet GUI, SAPIEN viewer); the caller's task is not changed
+        task = task.model_copy(update={"backend_settings": {**task.backend_settings, "gui": True}})
     return task
 
 
-def plan(task: TaskLike, seed: int | None = None, *, registry: Registry | None = None,
+def plan(task: TaskLike, seed: int | None = None, *, gui: bool = False, registry: Registry | None = None,
          progress: ProgressFn | None = None) -> PlannedRun:
     """Build the task's scene, observe it and plan (the paper's Algorithm 1), as ``rpo
     plan`` does.
 
     ``task``: a :class:`Task` or the path of a task file. ``seed``: the planner seed
-    (default: the task's ``planner.seed``). ``progress`` is called
+    (default: the task's ``planner.seed``). ``gui``: open the backend's viewer (refused at
+    once, with an :class:`RpoError`, where no display is found). ``progress`` is called
     with ``{"pass", "step", "samples", "buffers", "elapsed_s"}`` while planning. Returns a
     :class:`PlannedRun` whose simulator stays open for :func:`execute`.
     """
     check_seed(seed)
     reg = registry or get_registry()
-    task = _as_task(task, reg)
+    task = _as_task(task, reg, gui)
     session = open_session(task, reg, seed)
     try:
         report = plan_run(session, progress)
@@ -176,7 +179,7 @@ _execute = execute  # run() has an argument of that name
 
 
 def run(task: TaskLike, seed: int | None = None, *, out_dir: str | os.PathLike[str] | None = None,
-        execute: bool = True, registry: Registry | None = None,
+        execute: bool = True, gui: bool = False, registry: Registry | None = None,
         progress: ProgressFn | None = None, on_step: StepFn | None = None) -> RunReport:
     """Plan and execute a task, as ``rpo run`` does (``execute=False``: plan only, as
     ``rpo plan``), and return the :class:`RunReport` (``success``, ``pose_error_cm`` /
@@ -187,7 +190,7 @@ def run(task: TaskLike, seed: int | None = None, *, out_dir: str | os.PathLike[s
     ``runs/<task>-<time>/`` unless ``--out`` is given); without it nothing is written.
     """
     check_out_dir(out_dir)
-    planned = plan(task, seed, registry=registry, progress=progress)
+    planned = plan(task, seed, gui=gui, registry=registry, progress=progress)
     if execute:
         return _execute(planned, out_dir=out_dir, on_step=on_step, progress=progress)
     planned.close()

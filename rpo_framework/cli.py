@@ -102,24 +102,24 @@ def _stdout_to_stderr():
 
 
 def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, as_json: bool,
-                 execute: bool) -> None:
+                 execute: bool, gui: bool = False) -> None:
     from .report import print_report
 
     if as_json:
         with _stdout_to_stderr():
-            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute)
+            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui)
         data = report.as_dict()
         data["out"] = str(out_dir)
         typer.echo(json.dumps(data, indent=2))
     else:
-        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, console=out)
+        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui, console=out)
         print_report(report, out, executed=execute, out_dir=out_dir)
     ok = report.success if execute else bool(report.plan and report.plan.found)
     raise typer.Exit(0 if ok else 1)
 
 
 def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, execute: bool,
-                       console: Console = err):
+                       gui: bool = False, console: Console = err):
     """``rpo.run`` with a live status line; the files go to ``--out`` or ``runs/<task>-<time>/``."""
     from . import api
 
@@ -135,7 +135,7 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
         def on_step(o) -> None:
             status.update(f"[bold]{t.name}[/]: executed step {o.step + 1} ({o.skill})")
 
-        report = api.run(t, seed, execute=execute, progress=progress, on_step=on_step)
+        report = api.run(t, seed, execute=execute, gui=gui, progress=progress, on_step=on_step)
     api.write_outputs(report, out_dir)
     return report, out_dir
 
@@ -151,9 +151,11 @@ def plan(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optiona
 @app.command()
 def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
         set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/<task>-<time>/)."),
-        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+        gui: bool = typer.Option(False, "--gui", help="Watch it in the backend's viewer: execution in real time, each "
+                                 "step's planned clouds and palm contacts drawn (needs a display; exit 2 at once without).")) -> None:
     """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True)
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, gui=gui)
 
 
 @app.command()

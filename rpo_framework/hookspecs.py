@@ -29,6 +29,9 @@ def rpo_register_backends() -> list[type]:
     Each is constructed as ``cls(**task.backend_settings)`` and then given the task through
     ``build_scene(task)``. A backend whose simulator is not installed should still be
     returned; it raises :class:`~rpo_framework.errors.BackendUnavailable` when constructed.
+    ``rpo run --gui`` constructs it with ``gui=True`` as well: a backend with a viewer opens
+    it (or raises ``BackendUnavailable`` at once where it cannot) and shows what
+    ``Backend.draw`` is given; one without a ``gui`` setting refuses ``--gui``.
     """
 
 

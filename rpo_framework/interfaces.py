@@ -310,6 +310,13 @@ class Backend(abc.ABC):
         """An RGB picture of the scene (H, W, 3) uint8, or ``None`` if the backend cannot."""
         return None
 
+    def draw(self, points: Sequence[tuple[np.ndarray, Sequence[float]]] = (), frames: Sequence[np.ndarray] = ()) -> None:
+        """Show debug shapes in the backend's viewer (``backend_settings.gui``), replacing
+        those shown before: ``points`` as (N×3 world points, RGB in [0, 1]) pairs, ``frames``
+        as 4×4 world poses drawn as short axes (x red, y green, z blue). The session shows
+        each step's planned clouds and palm contacts before executing it. Without a viewer
+        (this default) nothing is drawn."""
+
     def close(self) -> None:
         """Release the simulator."""
 

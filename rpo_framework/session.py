@@ -3,7 +3,7 @@
 :func:`open_session` turns a validated :class:`~rpo_framework.task.Task` into live plugin
 instances (backend with its scene built, one :class:`~rpo_framework.planner.StepSpec` per
 skeleton step); :meth:`Session.plan` observes and runs Algorithm 1; :meth:`Session.execute`
-runs the plan in physics.
+runs the plan in physics (showing each step in the backend's viewer, if any, first).
 :func:`plan_run` and :func:`execute_run` fill a :class:`RunReport` from those two halves in
 one open session (the Python API's ``rpo.plan`` and ``rpo.execute``), and measure the result
 against the goal; :func:`run_task` does both and closes the session.
@@ -149,6 +149,7 @@ class Session:
                     elif missed:  # the last step missed and nothing reaches the goal from here
                         break
             spec = self.steps[offset + i]
+            show_step(self.backend, step)
             res = spec.skill.execute(step.params, step.cloud_before, self.backend, step.feasibility)
             out = StepOutcome(step=offset + i, skill=step.skill, result=res, image=self.backend.render())
             outcomes.append(out)
@@ -162,6 +163,28 @@ class Session:
 
     def close(self) -> None:
         self.backend.close()
+
+
+#: Colours of a step's planned clouds in a viewer, as in the plan pictures (report.save_plan_picture).
+CLOUD_BEFORE_RGB = (0.84, 0.15, 0.16)
+CLOUD_AFTER_RGB = (0.12, 0.47, 0.71)
+#: At most this many points of each cloud are drawn.
+SHOW_POINTS = 2000
+
+
+def show_step(backend: Backend, step: Any) -> None:
+    """Draw a planned step in the backend's viewer (if it has one, see ``Backend.draw``):
+    the cloud before it (red), its subgoal cloud (blue), each at most ``SHOW_POINTS``
+    points, and its palm contact poses."""
+    draw = getattr(backend, "draw", None)  # a backend that is not a Backend subclass may lack it
+    if draw is None:
+        return
+
+    def thin(points: np.ndarray) -> np.ndarray:
+        return points[:: max(1, -(-len(points) // SHOW_POINTS))]  # every k-th, k = ceil(n / SHOW_POINTS)
+
+    draw(points=[(thin(step.cloud_before.points), CLOUD_BEFORE_RGB), (thin(step.cloud_after.points), CLOUD_AFTER_RGB)],
+         frames=list(step.params.T_pc.values()))
 
 
 def cloud_offset(planned: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, float, float]:

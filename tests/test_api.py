@@ -35,7 +35,7 @@ def test_rpo_reexports_the_objects_the_cli_uses():
 
 
 def test_cli_plan_and_run_are_layers_over_rpo_run(monkeypatch, tmp_path, capsys):
-    """``rpo plan`` / ``rpo run`` hand the loaded task, seed and execute to rpo.run and
+    """``rpo plan`` / ``rpo run`` hand the loaded task, seed, execute and gui to rpo.run and
     print the report it returns."""
     calls = []
 
@@ -50,13 +50,13 @@ def test_cli_plan_and_run_are_layers_over_rpo_run(monkeypatch, tmp_path, capsys)
     assert code == 1 and data["plan_found"] is False and data["seed"] == 7 and data["out"] == str(tmp_path / "p")
     task, seed, kwargs = calls[-1]
     assert isinstance(task, Task) and task.planner.timeout_s == 42 and seed == 7
-    assert kwargs["execute"] is False
+    assert kwargs["execute"] is False and kwargs["gui"] is False
     assert (tmp_path / "p" / "plan.json").is_file()
 
     code = cli.main(["run", str(GRASP_PULL), "--json", "--out", str(tmp_path / "r")])
     capsys.readouterr()
     task, seed, kwargs = calls[-1]
-    assert code == 1 and seed is None and kwargs["execute"] is True
+    assert code == 1 and seed is None and kwargs["execute"] is True and kwargs["gui"] is False
 
 
 # ---------------------------------------------------------------------------- load_task

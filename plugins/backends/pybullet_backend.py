@@ -36,7 +36,7 @@ import weakref
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -73,6 +73,7 @@ from ._common import (  # noqa: F401  (constants re-exported for callers of this
     robot_pair,
     urdf_text,
 )
+from ._gui import HINT as GUI_HINT, RealTimePacer, x11_problem
 
 def _import_pybullet():
     """Import pybullet without its build banner (printed from C onto stderr at import)."""
@@ -109,6 +110,8 @@ pb = _import_pybullet()
 
 #: Pixel sampling position of pybullet's TinyRenderer (see rpo_framework.perception).
 TINY_PIXEL_OFFSET = (0.0, 1.0)
+#: Length (m) of the axes that ``draw`` shows for a pose (a palm contact) in the GUI.
+DEBUG_AXIS_M = 0.05
 
 
 
@@ -191,6 +194,10 @@ class _World:
         self.serial = next(_WORLD_SERIAL)
         _LIVE_WORLDS[self.cid] = self.serial
         c = self.cid
+        if mode == pb.GUI:  # the window: no side panels, looking at the front of the table
+            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=c)
+            pb.resetDebugVisualizerCamera(cameraDistance=1.1, cameraYaw=90, cameraPitch=-35,
+                                          cameraTargetPosition=[0.4, 0.0, 0.1], physicsClientId=c)
         pb.resetSimulation(physicsClientId=c)
         pb.setPhysicsEngineParameter(fixedTimeStep=time_step, deterministicOverlappingPairs=1, physicsClientId=c)
         pb.setGravity(0, 0, -9.81, physicsClientId=c)
@@ -495,7 +502,9 @@ class PybulletBackend(SceneBackend):
     """pybullet physics, cameras and robot queries for one task (see the module notes).
 
     Settings (``task.backend_settings``): ``gui`` (open the pybullet GUI for the physics
-    world) and ``time_step`` (physics step in seconds, default 1/240).
+    world, ``rpo run --gui``: execution paced to real time, each step's planned clouds and
+    palm contacts drawn; refused at once where no X display can be reached) and
+    ``time_step`` (physics step in seconds, default 1/240).
     """
 
     name = "pybullet"
@@ -508,6 +517,11 @@ class PybulletBackend(SceneBackend):
             raise BackendUnavailable("the pybullet backend needs the 'pybullet' package (pip install pybullet)")
         if not (isinstance(time_step, (int, float)) and 1e-4 <= float(time_step) <= 0.05):
             raise RpoError("backend_settings.time_step: expected a number of seconds in [0.0001, 0.05]")
+        if gui:  # before anything is built: pybullet's GUI ends the whole process without an X server
+            problem = x11_problem()
+            if problem:
+                raise BackendUnavailable(f"the pybullet GUI (--gui, backend_settings.gui) cannot open: {problem}; "
+                                         f"{GUI_HINT}")
         self.gui = bool(gui)
         self.time_step = float(time_step)
         self._task = None
@@ -645,11 +659,18 @@ class PybulletBackend(SceneBackend):
 
     # ------------------------------------------------------------------ physics
 
+    def _pacer(self) -> Callable[[], None]:
+        """What to call after each physics step of an execution: in the GUI, wait for the
+        wall clock (real time); otherwise nothing."""
+        return RealTimePacer(self.time_step).tick if self.gui else (lambda: None)
+
     def step(self, seconds: float) -> None:
-        """Simulate ``seconds`` holding the current joint targets."""
+        """Simulate ``seconds`` holding the current joint targets (in real time in the GUI)."""
         w = self._require()
+        pace = self._pacer()
         for _ in range(int(round(max(0.0, seconds) / self.time_step))):
             pb.stepSimulation(physicsClientId=w.cid)
+            pace()
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         """Track ``trajectory`` under position control at the physics rate.
@@ -659,7 +680,8 @@ class PybulletBackend(SceneBackend):
         preceded by a straight approach at ``APPROACH_SPEED``. After the last waypoint the
         target is held until the joints are within ``SETTLE_TOL`` (at most
         ``SETTLE_MAX_S``). The object moves only through contact. ``ok`` is false when the
-        arms end more than ``TRACK_TOL`` rad off the final waypoint.
+        arms end more than ``TRACK_TOL`` rad off the final waypoint. In the GUI the steps
+        are paced to real time.
         """
         w = self._require()
         q, dt = check_trajectory(trajectory)
@@ -667,9 +689,11 @@ class PybulletBackend(SceneBackend):
         targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
         n = len(targets)
         c = w.cid
+        pace = self._pacer()
         for k in range(n):
             self._command(targets[k], vel[k])
             pb.stepSimulation(physicsClientId=c)
+            pace()
         self._targets = q[-1].copy()
         self._command(self._targets)
         err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
@@ -678,6 +702,7 @@ class PybulletBackend(SceneBackend):
             if err < SETTLE_TOL:
                 break
             pb.stepSimulation(physicsClientId=c)
+            pace()
             err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
         after = self.object_pose()
         ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))
@@ -744,6 +769,22 @@ class PybulletBackend(SceneBackend):
         cam = report_camera().resized(width, height)
         rgb, _, _ = self._render(cam, seg=False)
         return np.asarray(rgb, np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    def draw(self, points: Sequence[tuple[np.ndarray, Sequence[float]]] = (), frames: Sequence[np.ndarray] = ()) -> None:
+        """Debug points and axes in the GUI window (pybullet user debug items, which a
+        DIRECT client does not keep), replacing those drawn before (see ``Backend.draw``)."""
+        c = self._require().cid
+        pb.removeAllUserDebugItems(physicsClientId=c)
+        for pts, rgb in points:
+            pts = np.asarray(pts, float).reshape(-1, 3)
+            if len(pts):
+                pb.addUserDebugPoints(pts.tolist(), [[float(x) for x in rgb]] * len(pts), pointSize=4,
+                                      physicsClientId=c)
+        for T in frames:
+            T = np.asarray(T, float)
+            for axis, rgb in zip(T[:3, :3].T, ((1, 0, 0), (0, 1, 0), (0, 0, 1))):
+                pb.addUserDebugLine(T[:3, 3].tolist(), (T[:3, 3] + DEBUG_AXIS_M * axis).tolist(), rgb, lineWidth=3,
+                                    physicsClientId=c)
 
     # ------------------------------------------------------------------ teardown
 

@@ -57,7 +57,10 @@ check_object=)``, ``plan_transit(..., allow=, seed=, simplify=)``, ``jacobian(ar
 ``compliance_travel(arm)``, ``link_pose(link, q)`` and ``object_at(T)``.
 
 Settings (``task.backend_settings``): ``time_step`` (s, default 1/240), ``cameras``
-(``auto``: the renderer when there is one, else ray casts; ``raycast``; ``render``).
+(``auto``: the renderer when there is one, else ray casts; ``raycast``; ``render``) and
+``gui`` (``rpo run --gui``: SAPIEN's viewer on the physics scene, execution paced to real
+time, each step's planned clouds and palm contact frames drawn; refused at once without a
+display or a rendering device).
 """
 
 from __future__ import annotations
@@ -70,7 +73,7 @@ import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -101,6 +104,7 @@ from ._common import (
     robot_pair,
     urdf_text,
 )
+from ._gui import HINT as GUI_HINT, RealTimePacer, display_problem
 
 INSTALL_HINT = "pip install 'rpo[sapien]'"
 
@@ -613,9 +617,9 @@ class SapienBackend(SceneBackend):
     """SAPIEN 3 physics, cameras and robot queries for one task (see the module notes)."""
 
     name = "sapien"
-    _SETTINGS = ("time_step", "cameras")
+    _SETTINGS = ("time_step", "cameras", "gui")
 
-    def __init__(self, time_step: float = 1.0 / 240.0, cameras: str = "auto", **unknown: Any):
+    def __init__(self, time_step: float = 1.0 / 240.0, cameras: str = "auto", gui: bool = False, **unknown: Any):
         if unknown:
             raise RpoError("backend_settings: unknown settings for the sapien backend",
                            [f"backend_settings.{k}: unknown setting (known: {', '.join(self._SETTINGS)})"
@@ -628,6 +632,15 @@ class SapienBackend(SceneBackend):
         if cameras == "render" and not render_available():
             raise BackendUnavailable("backend_settings.cameras: render: SAPIEN finds no rendering device here "
                                      "(use 'auto' or 'raycast')")
+        if gui:  # before anything is built
+            problem = display_problem() or (None if render_available() else
+                                            "SAPIEN finds no rendering device here (its viewer needs a Vulkan GPU)")
+            if problem:
+                raise BackendUnavailable(f"the SAPIEN viewer (--gui, backend_settings.gui) cannot open: {problem}; "
+                                         f"{GUI_HINT}")
+        self.gui = bool(gui)
+        self._viewer: Any = None
+        self._drawn: tuple[list[Any], list[Any]] = ([], [])
         self.time_step = float(time_step)
         self.use_renderer = cameras == "render" or (cameras == "auto" and render_available())
         self._task = None
@@ -665,10 +678,12 @@ class SapienBackend(SceneBackend):
         with tempfile.TemporaryDirectory(prefix="rpo_sapien_") as tmpdir:
             tmp = Path(tmpdir)
             self._phys = _Scene(task, kinematic=False, time_step=self.time_step, tmpdir=tmp, object_parts=parts,
-                                render=self.use_renderer)
+                                render=self.use_renderer or self.gui)
             self._kin = _Scene(task, kinematic=True, time_step=self.time_step, tmpdir=tmp, object_parts=parts,
                                render=False)
         self._robot = SapienRobot(self)
+        if self.gui:
+            self._open_viewer()
         self._init_drives()
         self.set_robot_configuration(self._robot.home())
         self._settle()
@@ -745,11 +760,31 @@ class SapienBackend(SceneBackend):
 
     # ------------------------------------------------------------------ physics
 
+    def _open_viewer(self) -> None:
+        from sapien.utils import Viewer
+
+        try:
+            self._viewer = Viewer()
+            self._viewer.set_scene(self._phys.scene)
+            self._viewer.set_camera_xyz(1.3, 0.0, 0.75)  # in front of the robot, looking back at the table
+            self._viewer.set_camera_rpy(0.0, -0.63, math.pi)
+        except Exception as exc:  # no window after all (a display that cannot be reached, a driver)
+            self.close()
+            raise BackendUnavailable(f"the SAPIEN viewer (--gui, backend_settings.gui) cannot open: {exc}; "
+                                     f"{GUI_HINT}") from None
+
+    def _pacer(self) -> Callable[[], None]:
+        """What to call after each physics step of an execution: with the viewer, wait for
+        the wall clock (real time) and redraw it; otherwise nothing."""
+        return RealTimePacer(self.time_step, redraw=self._viewer.render).tick if self._viewer else (lambda: None)
+
     def step(self, seconds: float) -> None:
-        """Simulate ``seconds`` holding the current joint targets."""
+        """Simulate ``seconds`` holding the current joint targets (in real time in the viewer)."""
         w = self._require()
+        pace = self._pacer()
         for _ in range(int(round(max(0.0, seconds) / self.time_step))):
             w.scene.step()
+            pace()
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         """Track ``trajectory`` with the joint position drives at the physics rate.
@@ -759,6 +794,7 @@ class SapienBackend(SceneBackend):
         not start at the current configuration, then the final target held until the
         joints are within ``SETTLE_TOL`` (at most ``SETTLE_MAX_S``). The object moves only
         through contact. ``ok`` is false when the arms end more than ``TRACK_TOL`` rad off.
+        With the viewer the steps are paced to real time.
         """
         w = self._require()
         q, dt = check_trajectory(trajectory)
@@ -766,9 +802,11 @@ class SapienBackend(SceneBackend):
         targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
         n = len(targets)
         step = w.scene.step
+        pace = self._pacer()
         for k in range(n):
             self._command(targets[k], vel[k])
             step()
+            pace()
         self._targets = q[-1].copy()
         self._command(self._targets)
         err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
@@ -777,6 +815,7 @@ class SapienBackend(SceneBackend):
             if err < SETTLE_TOL:
                 break
             step()
+            pace()
             err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
         after = self.object_pose()
         ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))
@@ -960,9 +999,29 @@ class SapienBackend(SceneBackend):
         img[hit] = colors * shade[:, None]
         return (np.clip(img, 0, 1) * 255).astype(np.uint8).reshape(height, width, 3)
 
+    def draw(self, points: Sequence[tuple[np.ndarray, Sequence[float]]] = (), frames: Sequence[np.ndarray] = ()) -> None:
+        """Points and coordinate frames in the viewer, replacing those drawn before (see
+        ``Backend.draw``); nothing without the viewer."""
+        v = self._viewer
+        if v is None:
+            return
+        clouds, axes = self._drawn
+        for item in clouds:
+            v.remove_3d_point_list(item)
+        for item in axes:
+            v.remove_coordinate_frame(item)
+        clouds = [v.add_3d_point_list(np.asarray(pts, np.float32).reshape(-1, 3), np.asarray(rgb, np.float32))
+                  for pts, rgb in points if len(pts)]
+        axes = [v.add_coordinate_frame(_pose(T), length=0.05, radius=0.003) for T in frames]
+        self._drawn = (clouds, axes)
+        v.render()
+
     # ------------------------------------------------------------------ teardown
 
     def close(self) -> None:
-        """Drop both scenes (the backend can build a scene again)."""
+        """Drop both scenes and the viewer (the backend can build a scene again)."""
+        if getattr(self, "_viewer", None) is not None:
+            self._viewer.close()
+        self._viewer, self._drawn = None, ([], [])
         self._phys = self._kin = self._robot = self._start = None
         self._cameras = {}
