@@ -99,6 +99,26 @@ def test_pybullet_draw_headless_leaves_the_scene_unchanged():
         backend.close()
 
 
+def test_pybullet_paced_steps_stop_with_one_message_when_the_window_is_closed():
+    """The GUI's pacing on a DIRECT client (gui switched on after the build): steps run
+    paced; a client that pybullet disconnected (the window closed) stops the run with an
+    RpoError, and the backend still closes."""
+    import pybullet as pb
+
+    from rpo_plugins.backends.pybullet_backend import PybulletBackend
+
+    backend = PybulletBackend()
+    try:
+        backend.build_scene(rpo.load_task(GRASP_PULL))
+        backend.gui = True
+        backend.step(0.05)  # 12 paced physics steps
+        pb.disconnect(physicsClientId=backend._phys.cid)  # as pybullet does when its window is closed
+        with pytest.raises(rpo.RpoError, match="the pybullet window was closed"):
+            backend.step(0.05)
+    finally:
+        backend.close()
+
+
 def test_real_time_pacer_waits_for_the_wall_clock(monkeypatch):
     """On a fake clock: steps faster than real time are held back to it, a slow step is not
     made up for, and the viewer is redrawn at most fps times a second."""

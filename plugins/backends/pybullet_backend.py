@@ -661,8 +661,22 @@ class PybulletBackend(SceneBackend):
 
     def _pacer(self) -> Callable[[], None]:
         """What to call after each physics step of an execution: in the GUI, wait for the
-        wall clock (real time); otherwise nothing."""
-        return RealTimePacer(self.time_step).tick if self.gui else (lambda: None)
+        wall clock (real time), and stop the run with one message when the window was
+        closed (pybullet then disconnects the client); otherwise nothing."""
+        if not self.gui:
+            return lambda: None
+        tick, cid = RealTimePacer(self.time_step).tick, self._require().cid
+
+        def connected() -> None:
+            if not pb.isConnected(physicsClientId=cid):
+                raise RpoError("the pybullet window was closed: the run stopped")
+
+        def pace() -> None:
+            tick()
+            connected()
+
+        connected()
+        return pace
 
     def step(self, seconds: float) -> None:
         """Simulate ``seconds`` holding the current joint targets (in real time in the GUI)."""
@@ -684,12 +698,12 @@ class PybulletBackend(SceneBackend):
         are paced to real time.
         """
         w = self._require()
+        pace = self._pacer()
         q, dt = check_trajectory(trajectory)
         before = self.object_pose()
         targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
         n = len(targets)
         c = w.cid
-        pace = self._pacer()
         for k in range(n):
             self._command(targets[k], vel[k])
             pb.stepSimulation(physicsClientId=c)

@@ -776,7 +776,12 @@ class SapienBackend(SceneBackend):
     def _pacer(self) -> Callable[[], None]:
         """What to call after each physics step of an execution: with the viewer, wait for
         the wall clock (real time) and redraw it; otherwise nothing."""
-        return RealTimePacer(self.time_step, redraw=self._viewer.render).tick if self._viewer else (lambda: None)
+        return RealTimePacer(self.time_step, redraw=self._redraw).tick if self._viewer else (lambda: None)
+
+    def _redraw(self) -> None:
+        """Redraw the viewer unless its window was closed (the run then goes on without it)."""
+        if self._viewer is not None and not self._viewer.closed:
+            self._viewer.render()
 
     def step(self, seconds: float) -> None:
         """Simulate ``seconds`` holding the current joint targets (in real time in the viewer)."""
@@ -1003,7 +1008,7 @@ class SapienBackend(SceneBackend):
         """Points and coordinate frames in the viewer, replacing those drawn before (see
         ``Backend.draw``); nothing without the viewer."""
         v = self._viewer
-        if v is None:
+        if v is None or v.closed:
             return
         clouds, axes = self._drawn
         for item in clouds:
@@ -1014,7 +1019,7 @@ class SapienBackend(SceneBackend):
                   for pts, rgb in points if len(pts)]
         axes = [v.add_coordinate_frame(_pose(T), length=0.05, radius=0.003) for T in frames]
         self._drawn = (clouds, axes)
-        v.render()
+        self._redraw()
 
     # ------------------------------------------------------------------ teardown
 
