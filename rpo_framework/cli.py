@@ -1,6 +1,9 @@
-"""The ``rpo`` command line: plugins, validate, plan, run, datagen, train, eval single-step.
+"""The ``rpo`` command line: plugins, validate, schema, plan, run, datagen, train, eval single-step.
 
-Errors a user can cause are printed as one message (no traceback) with exit status 2.
+``plan``, ``run`` and ``validate`` are thin layers over the Python API
+(:mod:`rpo_framework.api`, re-exported as :mod:`rpo`): they parse options, show progress and
+print the report. Errors a user can cause are printed as one message (no traceback) with
+exit status 2.
 """
 
 from __future__ import annotations
@@ -63,22 +66,18 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Print a JSON lis
 @app.command()
 def validate(task: Path = typer.Argument(..., help="Task YAML file."), set_: Optional[List[str]] = SetOpt) -> None:
     """Check a task file (schema, references and plugin names); exit 2 listing every problem."""
-    from .registry import get_registry
-    from .task import load_task
+    from .api import load_task
 
-    t = load_task(task, set_ or [], registry=get_registry())
+    t = load_task(task, set_ or [])
     typer.echo(f"{task}: valid task {t.name!r} ({len(t.skeleton)} steps: {' -> '.join(t.skill_names())})")
 
 
-def _load(task: Path, set_: list[str] | None, seed: int | None):
-    from .registry import get_registry
-    from .task import load_task
+@app.command()
+def schema() -> None:
+    """Print the JSON Schema of task files, for an editor's YAML extension (docs/tasks.md)."""
+    from .api import task_schema
 
-    if seed is not None and not 0 <= seed < 2**63:
-        raise RpoError(f"--seed must be a non-negative integer below 2**63, got {seed}")
-    reg = get_registry()
-    t = load_task(task, set_ or [], registry=reg)
-    return t, reg, (t.planner.seed if seed is None else seed)
+    typer.echo(json.dumps(task_schema(), indent=2))
 
 
 @contextlib.contextmanager
@@ -103,28 +102,30 @@ def _stdout_to_stderr():
 
 
 def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, as_json: bool,
-                 execute: bool) -> None:
+                 execute: bool, gui: bool = False) -> None:
     from .report import print_report
 
     if as_json:
         with _stdout_to_stderr():
-            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute)
+            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui)
         data = report.as_dict()
         data["out"] = str(out_dir)
         typer.echo(json.dumps(data, indent=2))
     else:
-        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, console=out)
+        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui, console=out)
         print_report(report, out, executed=execute, out_dir=out_dir)
     ok = report.success if execute else bool(report.plan and report.plan.found)
     raise typer.Exit(0 if ok else 1)
 
 
 def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, execute: bool,
-                       console: Console = err):
-    from .report import write_outputs
-    from .session import run_task
+                       gui: bool = False, console: Console = err):
+    """``rpo.run`` with a live status line; the files go to ``--out`` or ``runs/<task>-<time>/``."""
+    from . import api
 
-    t, reg, seed = _load(task, set_, seed)
+    api.check_seed(seed, "--seed")
+    api.check_out_dir(out_dir)
+    t = api.load_task(task, set_ or [])
     out_dir = out_dir or Path("runs") / f"{t.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     with console.status(f"[bold]{t.name}[/]: building the scene…") as status:
         def progress(info: dict) -> None:
@@ -134,8 +135,8 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
         def on_step(o) -> None:
             status.update(f"[bold]{t.name}[/]: executed step {o.step + 1} ({o.skill})")
 
-        report = run_task(t, reg, seed=seed, execute=execute, progress=progress, on_step=on_step)
-    write_outputs(report, out_dir)
+        report = api.run(t, seed, execute=execute, gui=gui, progress=progress, on_step=on_step)
+    api.write_outputs(report, out_dir)
     return report, out_dir
 
 
@@ -150,9 +151,11 @@ def plan(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optiona
 @app.command()
 def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
         set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/<task>-<time>/)."),
-        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+        gui: bool = typer.Option(False, "--gui", help="Watch it in the backend's viewer: execution in real time, each "
+                                 "step's planned clouds and palm contacts drawn (needs a display; exit 2 at once without).")) -> None:
     """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True)
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, gui=gui)
 
 
 @app.command()
