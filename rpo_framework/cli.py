@@ -301,8 +301,10 @@ def eval_single_step(
     """The paper's single-step protocol: success rate, errors, contact kept, feasible within 15; CSV and bar charts."""
     from .evaluation.single_step import single_step_command, summary_table, to_json
 
+    from .evaluation.multistep import command_line
+
     kwargs = dict(objects=objects, poses=poses, attempts=attempts, seed=seed, workers=workers, backend=backend,
-                  out_dir=out_dir)
+                  out_dir=out_dir, command=command_line())
     if as_json:
         with _stdout_to_stderr():
             summary = single_step_command(skill, sampler, ablation, set_ or [], console=err, **kwargs)
@@ -316,6 +318,64 @@ def eval_single_step(
     files = summary["files"]
     out.print(f"per-trial results: {files['csv']}; charts: {files['success_png']}, {files['breakdown_png']}; "
               f"wall time {summary['wall_s']:.0f} s")
+
+
+@eval_app.command("multistep")
+def eval_multistep(
+        skeletons: Optional[List[str]] = typer.Option(None, "--skeletons", help="Plan skeletons: PG, GP, PGP (comma-separated or repeated; default all three)."),
+        sampler: Optional[List[str]] = typer.Option(None, "--sampler", help="Sampler plugin(s), planned on the same problems: NAME[,NAME...] (repeatable)."),
+        ablation: Optional[List[str]] = typer.Option(None, "--ablation", help="Sampler rows from ablation files (tasks/ablations/*.yaml): FILE[,FILE...] (repeatable)."),
+        set_: Optional[List[str]] = typer.Option(None, "--set", help="Override a sampler setting: key=value for every sampler, or SAMPLER.key=value; repeatable."),
+        trials: int = typer.Option(30, help="Problems per skeleton and shape (seeds --seed, --seed + 1, ...)."),
+        seed: int = typer.Option(1000, help="First problem seed."),
+        budget_s: float = typer.Option(60.0, "--budget-s", help="Planning budget per problem (s, wall clock)."),
+        workers: int = typer.Option(2, help="Worker processes (with --executor ray and no --address: CPUs of the local Ray instance); results do not depend on it."),
+        backend: str = typer.Option("pybullet", help="Backend plugin to simulate with."),
+        noise: bool = typer.Option(False, "--noise", help="Depth noise on the cameras (the task schema's perception.noise model, its default parameters)."),
+        noise_set: Optional[List[str]] = typer.Option(None, "--noise-set", help="A noise parameter KEY=VALUE (axial_base, axial_quadratic, lateral_px, quantization); implies --noise; repeatable."),
+        shapes: Optional[List[str]] = typer.Option(None, "--shapes", help="Object shapes: cuboid, cylinder, bottle (comma-separated or repeated; default cuboid)."),
+        range_: Optional[List[str]] = typer.Option(None, "--range", help="A shape's parameter range SHAPE.PARAM=LOW:HIGH, e.g. cuboid.side=0.05:0.09, cylinder.radius=0.025:0.04, bottle.height=0.1:0.16; repeatable."),
+        executor: str = typer.Option("local", help="local | ray"),
+        address: Optional[str] = typer.Option(None, help="Ray cluster address (default: a local Ray instance)."),
+        out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/multistep-<time>/)."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout.")) -> None:
+    """The paper's multi-step protocol (Table 1): success, plan found, planning time, samples, failures; CSV and JSON."""
+    from .evaluation.multistep import command_line, multistep_command, summary_tables, to_json
+
+    kwargs = dict(skeletons=skeletons, samplers=sampler, ablations=ablation, overrides=set_ or [], trials=trials,
+                  seed=seed, budget_s=budget_s, workers=workers, backend=backend, noise=noise, noise_set=noise_set or [],
+                  shapes=shapes, ranges=range_ or [], executor=executor, address=address, out_dir=out_dir,
+                  command=command_line())
+    if as_json:
+        with _stdout_to_stderr():
+            summary = multistep_command(console=err, **kwargs)
+        typer.echo(to_json(summary))
+        return
+    summary = multistep_command(console=out, **kwargs)
+    for table in summary_tables(summary["rows"], budget_s):
+        out.print(table)
+    crashed = sum(r["crashed"] for r in summary["rows"])
+    if crashed:
+        err.print(f"[yellow]warning:[/] {crashed} trials raised errors (counted as failures), e.g. {summary['crashed_example']}")
+    files = summary["files"]
+    out.print(f"per-trial results: {files['csv']}, {files['trials_json']}; summary: {files['summary_json']}; "
+              f"wall time {summary['wall_s']:.0f} s")
+
+
+@eval_app.command("report")
+def eval_report(
+        results: List[Path] = typer.Argument(..., help="Result folders or files of rpo eval multistep (summary.json, trials.json, trials.csv, trials.jsonl) and rpo eval single-step (its folder or summary.json); several multi-step results are merged."),
+        out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder of REPORT.md and its plots (default runs/report-<time>/)."),
+        title: str = typer.Option("rpo: the paper's experiments, re-measured", help="The report's title.")) -> None:
+    """A Markdown report with plots: Table 1, Fig. 4, noise, shapes, failure modes, the paper's claims."""
+    from .evaluation.report import report_command
+
+    info = report_command(results, out_dir=out_dir, title=title)
+    for w in info["warnings"]:
+        err.print(f"[yellow]warning:[/] {w}")
+    out.print(f"report: {info['report']} ({len(info['plots'])} plots); {info['trials']} multi-step trials, "
+              f"{info['single_step_rows']} single-step rows; claims: "
+              + ", ".join(f"{c['claim']}: {c['verdict']}" for c in info["claims"]))
 
 
 def main(argv: list[str] | None = None) -> int:

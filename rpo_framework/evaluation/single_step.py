@@ -530,10 +530,12 @@ def to_json(summary: dict[str, Any]) -> str:
 def single_step_command(skill: str, samplers: Iterable[str] | None = None, ablations: Iterable[str] | None = None,
                         overrides: Iterable[str] = (), *, objects: int = OBJECTS, poses: int = POSES,
                         attempts: int = ATTEMPTS, seed: int = 0, workers: int = 2, backend: str = "pybullet",
-                        out_dir: str | Path | None = None, console: Any = None) -> dict[str, Any]:
+                        out_dir: str | Path | None = None, console: Any = None,
+                        command: str | None = None) -> dict[str, Any]:
     """``rpo eval single-step``: check the options, run (with a rich progress bar on
     ``console`` when given), write the files; returns the summary (:func:`summary_dict`)
-    with ``rows`` for :func:`summary_table`."""
+    with ``rows`` for :func:`summary_table`. ``command`` (the command line) is recorded
+    in the summary, for ``rpo eval report``."""
     from ..registry import get_registry
 
     reg = get_registry()
@@ -567,5 +569,7 @@ def single_step_command(skill: str, samplers: Iterable[str] | None = None, ablat
                            wall_s=time.perf_counter() - t0)
     crashed = [r for r in records if r["error"]]
     summary["crashed_example"] = crashed[0]["error"] if crashed else None
+    summary["kind"] = "single-step"
+    summary["command"] = command
     write_outputs(skill, records, rows, out_dir, summary, attempts=attempts)
     return summary
