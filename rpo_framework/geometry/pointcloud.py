@@ -94,6 +94,11 @@ def segment_planes(
     normal is more than 30° off the plane normal (e.g. edge points of a neighbouring face)
     are left for later rounds. Stops after ``max_planes`` or when fewer than
     ``min_points`` points remain or are found.
+
+    Every round runs all 1000 RANSAC iterations (``probability=1.0``): Open3D runs them
+    in parallel threads, and its early stop made which ones ran, hence the planes, vary
+    from call to call; with all of them the result is the same for the same points and
+    ``rng_seed`` (a reproducible heuristic sampler; about 1.5x the time of a call).
     """
     o3d = import_open3d()
     P = _as_cloud(P)
@@ -103,7 +108,7 @@ def segment_planes(
     remaining = np.arange(len(P))
     planes: list[Plane] = []
     while len(planes) < max_planes and len(remaining) >= max(min_points, 3):
-        model, inl = _o3d_cloud(P[remaining]).segment_plane(distance, 3, 1000)
+        model, inl = _o3d_cloud(P[remaining]).segment_plane(distance, 3, 1000, probability=1.0)
         idx = remaining[np.asarray(inl, int)]
         n = np.asarray(model[:3], float) / np.linalg.norm(model[:3])
         if normals is not None:
