@@ -364,7 +364,7 @@ def eval_multistep(
 
 @eval_app.command("report")
 def eval_report(
-        results: List[Path] = typer.Argument(..., help="Result folders or files of rpo eval multistep (summary.json, trials.json, trials.csv, trials.jsonl) and rpo eval single-step (its folder or summary.json); several multi-step results are merged."),
+        results: List[Path] = typer.Argument(..., metavar="RESULTS...", help="Result folders or files of rpo eval multistep (summary.json, trials.json, trials.csv, trials.jsonl) and rpo eval single-step (its folder or summary.json); several multi-step results are merged."),
         out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder of REPORT.md and its plots (default runs/report-<time>/)."),
         title: str = typer.Option("rpo: the paper's experiments, re-measured", help="The report's title.")) -> None:
     """A Markdown report with plots: Table 1, Fig. 4, noise, shapes, failure modes, the paper's claims."""

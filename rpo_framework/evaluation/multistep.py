@@ -593,7 +593,7 @@ def write_trials(records: Sequence[dict[str, Any]], out_dir: Path) -> dict[str, 
 def command_line(argv: Sequence[str] | None = None, prog: str = "rpo") -> str:
     """The command line of this process, as a shell would take it back."""
     args = list(sys.argv[1:] if argv is None else argv)
-    return " ".join(shlex.quote(a) for a in [prog, *args])
+    return " ".join([prog, *(shlex.quote(a) for a in args)])
 
 
 def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Iterable[str] | None = None,

@@ -318,6 +318,10 @@ def _rate_ci(rate: float | None, ci: Sequence[float], n: int) -> str:
     return f"{_p(rate)} [{100 * ci[0]:.0f}–{100 * ci[1]:.0f}] (n={n})"
 
 
+def _signed(x: float) -> str:
+    return f"{round(x, 1) + 0.0:+.1f}"  # no "-0.0"
+
+
 def _apart(a_ci: Sequence[float], b_ci: Sequence[float]) -> bool:
     return a_ci[0] > b_ci[1] or b_ci[0] > a_ci[1]
 
@@ -399,8 +403,8 @@ def claims(ms_rows: Sequence[dict[str, Any]], single_rows: Sequence[dict[str, An
         d_ok = 100 * (clean["success_rate"] - noisy["success_rate"])
         ok.append(d_plan <= tol and d_ok <= tol)
         parts.append(f"{sk}: plan found {_p(clean['plan_found_rate'])} → {_p(noisy['plan_found_rate'])} with noise "
-                     f"({-d_plan:+.1f} points), success {_p(clean['success_rate'])} → {_p(noisy['success_rate'])} "
-                     f"({-d_ok:+.1f} points; n={clean['trials']}/{noisy['trials']})")
+                     f"({_signed(-d_plan)} points), success {_p(clean['success_rate'])} → {_p(noisy['success_rate'])} "
+                     f"({_signed(-d_ok)} points; n={clean['trials']}/{noisy['trials']})")
     out.append({"claim": "robust to depth noise",
                 "verdict": "not measured" if not ok else ("holds" if all(ok) else "does not hold"),
                 "numbers": "; ".join(parts) or "no learned multi-step rows on cuboids both with and without noise",
@@ -457,6 +461,13 @@ def _grouped_bars(ax, groups: list[str], series: list[str], rows_of, rate: str, 
     ax.grid(axis="y", alpha=0.3)
 
 
+def _legend_below(ax) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(handles, labels, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+                  ncol=min(4, len(labels)), frameon=False)
+
+
 def plot_table1(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     plt = _plt()
     groups = [sk for sk in SKELETONS if any(r["skeleton"] == sk for r in rows)]
@@ -476,7 +487,7 @@ def plot_table1(rows: Sequence[dict[str, Any]], path: Path) -> Path:
                   lambda g, s: paper_of(g.replace("→", ""), s))
     _grouped_bars(axs[1], ["→".join(g) for g in groups], series, lambda g, s: rows_of(g.replace("→", ""), s),
                   "success_rate", "success_ci95", "success after execution (≤ 3 cm / 20°)")
-    axs[0].legend(fontsize=8, loc="lower left")
+    _legend_below(axs[0])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -522,7 +533,7 @@ def plot_noise(rows: Sequence[dict[str, Any]], path: Path) -> Path:
 
         _grouped_bars(ax, ["→".join(g) for g in groups], ["no noise", "noise"], rows_of, "plan_found_rate",
                       "plan_found_ci95", f"{s}: plan found, without and with depth noise\n(black: the paper's)", paper_of)
-        ax.legend(fontsize=8, loc="lower left")
+        _legend_below(ax)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -541,7 +552,7 @@ def plot_shapes(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     fig, axs = plt.subplots(1, 2, figsize=(max(8.0, 1.3 * len(groups) + 3), 4))
     _grouped_bars(axs[0], groups, series, rows_of, "plan_found_rate", "plan_found_ci95", "plan found")
     _grouped_bars(axs[1], groups, series, rows_of, "success_rate", "success_ci95", "success after execution")
-    axs[0].legend(fontsize=8, loc="upper right")
+    _legend_below(axs[0])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -550,7 +561,8 @@ def plot_shapes(rows: Sequence[dict[str, Any]], path: Path) -> Path:
 
 def plot_failures(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """Stacked bars: rejected samples by failure mode, per skeleton step (skill), as a
-    share of the samples drawn in that step, one panel per (shape, noise, skeleton)."""
+    share of the samples drawn in that step (what is left to 100 % passed), one panel
+    per (shape, noise, skeleton)."""
     import numpy as np
 
     plt = _plt()
@@ -566,7 +578,7 @@ def plot_failures(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         for r in rs:
             for st in r["failures_by_step"]:
                 labels.append(f"{r['sampler']}\n{st['step'] + 1}: {st['skill']}")
-                total = sum(st.get(m, 0) for m in MODES) or 1
+                total = st.get("samples") or sum(st.get(m, 0) for m in MODES) or 1
                 for m in MODES:
                     stacks[m].append(100 * st.get(m, 0) / total)
         x = np.arange(len(labels))
@@ -577,7 +589,7 @@ def plot_failures(rows: Sequence[dict[str, Any]], path: Path) -> Path:
                 ax.bar(x, vals, bottom=bottom, label=m, color=cmap(k), edgecolor="black", linewidth=0.3)
                 bottom += vals
         ax.set_xticks(x, labels, fontsize=6, rotation=30, ha="right")
-        ax.set_ylabel("% of rejected samples")
+        ax.set_ylabel("% of the step's samples")
         ax.set_title(f"{shape}{' (noise)' if noise else ''} {'→'.join(sk)}", fontsize=9)
         ax.set_ylim(0, 105)
     for ax in list(axs.flat)[len(panels):]:
@@ -590,7 +602,7 @@ def plot_failures(rows: Sequence[dict[str, Any]], path: Path) -> Path:
                 names.append(n)
     if handles:
         fig.legend(handles, names, loc="center right", fontsize=7)
-    fig.suptitle("rejected samples by failure mode and skeleton step", fontsize=10)
+    fig.suptitle("samples rejected, by failure mode and skeleton step", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1 - 1.7 / width, 0.95))
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -755,8 +767,8 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
             clean = _first(base, skeleton=r["skeleton"], sampler=r["sampler"])
             role = multistep_role(r)
             pn = paper.NOISY.get(r["skeleton"]) if role == "learned" else None
-            d = "-" if clean is None else f"{100 * (r['plan_found_rate'] - clean['plan_found_rate']):+.1f} / " \
-                                          f"{100 * (r['success_rate'] - clean['success_rate']):+.1f}"
+            d = "-" if clean is None else f"{_signed(100 * (r['plan_found_rate'] - clean['plan_found_rate']))} / " \
+                                          f"{_signed(100 * (r['success_rate'] - clean['success_rate']))}"
             t.append(["→".join(r["skeleton"]), r["sampler"], r["trials"],
                       "-" if clean is None else _pp(clean["plan_found_rate"], clean["plan_found_ci95"]),
                       _pp(r["plan_found_rate"], r["plan_found_ci95"]), _paper_rate(pn),
@@ -785,7 +797,7 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
                "pulls would be of a lying cylinder, which rolls under the palm); a bottle stays upright, its G is a "
                "pick-place. *Failed trials*: no plan within the budget, a step that missed its subgoal in execution "
                "(by skill), or a plan executed to the end that left the object off the goal.", ""]
-        md += ["![shapes](" + rel(plot_shapes(other + base, plots_dir / "shapes.png")) + ")", ""]
+        md += ["![shapes](" + rel(plot_shapes(base + other, plots_dir / "shapes.png")) + ")", ""]
         md += [_commands(res, _sources_of(res, lambda r: r["shape"] != "cuboid")), ""]
     else:
         md += ["Not measured (no multi-step results with `--shapes cylinder,bottle`).", ""]
