@@ -245,17 +245,24 @@ def _outcomes(path):
     return [{k: v for k, v in r.items() if k not in ms.TIMING_FIELDS} for r in json.loads(Path(path).read_text())]
 
 
-@pytest.mark.slow
-def test_two_problem_run_files_report_and_worker_independence(tmp_path):
+@pytest.fixture(scope="module")
+def two_problems(tmp_path_factory):
     """P->G, two problems (seeds 1001 and 1002, which the heuristic plans in a few seconds,
-    far inside the budget), with 1 worker (``rpo eval multistep``) and 2 workers (the
-    benchmark script, its old flags): the same per-trial results; then the report."""
-    w1, w2 = tmp_path / "w1", tmp_path / "w2"
+    far inside the budget), one worker."""
+    w1 = tmp_path_factory.mktemp("multistep") / "w1"
     r = subprocess.run([sys.executable, "-m", "rpo_framework.cli", "eval", "multistep", "--skeletons", "PG", "--sampler",
                         "heuristic", "--trials", "2", "--seed", "1001", "--budget-s", "20", "--workers", "1", "--json",
                         "--out", str(w1)], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
-    summary = json.loads(r.stdout)
+    return w1, json.loads(r.stdout)
+
+
+@pytest.mark.slow
+def test_two_problem_run_files_report_and_worker_independence(two_problems, tmp_path):
+    """The two problems with 1 worker (``rpo eval multistep``) and with 2 workers (the
+    benchmark script, its old flags): the same per-trial results; then the report."""
+    w1, summary = two_problems
+    w2 = tmp_path / "w2"
     assert summary == json.loads((w1 / "summary.json").read_text())
     assert "eval multistep --skeletons PG" in summary["command"] and summary["protocol"]["seeds"] == [1001, 1002]
     row = summary["rows"][0]
@@ -296,6 +303,20 @@ def test_two_problem_run_files_report_and_worker_independence(tmp_path):
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     for p in pngs:
         assert f"report-plots/{p.name}" in text
+
+
+@pytest.mark.slow
+def test_ray_executor_gives_the_local_result(two_problems, tmp_path):
+    """``--executor ray`` (a local Ray instance, one CPU): the trial of seed 1001 as the
+    local run made it; the workers get the code shipped by the driver."""
+    w1, _ = two_problems
+    r = subprocess.run([sys.executable, "-m", "rpo_framework.cli", "eval", "multistep", "--skeletons", "PG", "--sampler",
+                        "heuristic", "--trials", "1", "--seed", "1001", "--budget-s", "20", "--workers", "1",
+                        "--executor", "ray", "--out", str(tmp_path / "ray")], capture_output=True, text=True, cwd=ROOT,
+                       timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert _outcomes(tmp_path / "ray" / "trials.json") == _outcomes(w1 / "trials.json")[:1]
+    assert json.loads((tmp_path / "ray" / "summary.json").read_text())["protocol"]["executor"] == "ray"
 
 
 def test_plane_segmentation_is_reproducible():
