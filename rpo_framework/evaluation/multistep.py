@@ -60,7 +60,7 @@ OUTCOMES = ("success", "no_plan", "step_missed", "off_goal", "crashed")
 CSV_FIELDS = ["shape", "skeleton", "skills", "sampler", "sampler_name", "settings", "seed", "noise", "flip",
               "object", "budget_s", "backend", "plan_found", "success", "outcome", "failed_step", "failed_skill", "exec_reason",
               "planning_time_s", "samples", "samples_per_step", "failures", "failures_by_step", "pose_error_cm",
-              "pose_error_deg", "steps_executed", "replans", "wall_s", "error"]
+              "pose_error_deg", "steps_executed", "contact_lost", "replans", "wall_s", "error"]
 #: Columns that measure time, not outcome (they differ between otherwise identical runs).
 TIMING_FIELDS = ("planning_time_s", "wall_s")
 #: The fields that name a trial: results merged from several runs keep one record per key.
@@ -214,7 +214,7 @@ def _base_record(job: MultistepJob) -> dict[str, Any]:
             "failed_skill": "",
             "exec_reason": "", "planning_time_s": None, "samples": 0, "samples_per_step": [], "failures": {},
             "failures_by_step": [], "pose_error_cm": None, "pose_error_deg": None, "steps_executed": 0,
-            "replans": 0, "wall_s": 0.0, "error": ""}
+            "contact_lost": False, "replans": 0, "wall_s": 0.0, "error": ""}
 
 
 def run_trial(job: MultistepJob) -> dict[str, Any]:
@@ -242,7 +242,8 @@ def run_trial(job: MultistepJob) -> dict[str, Any]:
                    samples=int(d["samples"] or 0), samples_per_step=list(stats.get("samples_per_step") or []),
                    failures={m: int(v) for m, v in (d["failures"] or {}).items() if v},
                    pose_error_cm=d["pose_error_cm"], pose_error_deg=d["pose_error_deg"],
-                   steps_executed=len(d["executed"]), replans=len(d["replans"] or []))
+                   steps_executed=len(d["executed"]), replans=len(d["replans"] or []),
+                   contact_lost=any(not e["contact_kept"] for e in d["executed"]))
         rec["failures_by_step"] = tracker.finish(d["failures"] or {}, d["plan_found"])
         missed = next((e for e in d["executed"] if not e["ok"]), None)
         if missed is not None:
@@ -499,6 +500,8 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                                  for t, c in enumerate(by_step)],
             "outcomes": {o: int(outcomes[o]) for o in OUTCOMES if outcomes[o]},
             "missed_by_skill": dict(sorted(missed.items())),
+            "contact_lost": sum(bool(r.get("contact_lost")) for r in rs),
+            "contact_lost_failed": sum(bool(r.get("contact_lost")) for r in rs if not r["success"]),
             "flip": _counts(flips), "no_flip": _counts(plain),
             "budgets_s": sorted({float(r["budget_s"]) for r in rs}),
             "backends": sorted({str(r["backend"]) for r in rs}),

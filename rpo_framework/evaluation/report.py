@@ -120,7 +120,7 @@ def normalise_record(raw: dict[str, Any], where: str) -> dict[str, Any]:
             v = rec.get(k)
             if isinstance(v, str):
                 rec[k] = json.loads(v) if v.strip() else None
-        for k in ("noise", "flip", "plan_found", "success"):
+        for k in ("noise", "flip", "plan_found", "success", "contact_lost"):
             rec[k] = _as_bool(rec.get(k) if rec.get(k) is not None else False)
         for k in _NUM_FIELDS:
             rec[k] = _as_num(rec.get(k))
@@ -692,6 +692,8 @@ def _failure_text(row: dict[str, Any]) -> str:
         parts.append(f"off goal {o['off_goal']}")
     if o.get("crashed"):
         parts.append(f"crashed {o['crashed']}")
+    if row.get("contact_lost_failed"):
+        parts.append(f"(palm contact lost in {row['contact_lost_failed']} of them)")
     return "; ".join(parts) or "-"
 
 
@@ -796,7 +798,8 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
         md += ["A cylinder's pulls are of it standing (P→G lays it down, G→P stands it up; P→G→P is not run: one of its "
                "pulls would be of a lying cylinder, which rolls under the palm); a bottle stays upright, its G is a "
                "pick-place. *Failed trials*: no plan within the budget, a step that missed its subgoal in execution "
-               "(by skill), or a plan executed to the end that left the object off the goal.", ""]
+               "(by skill), or a plan executed to the end that left the object off the goal; and in how many "
+               "of the failed trials a palm lost its contact with the object during an executed step.", ""]
         md += ["![shapes](" + rel(plot_shapes(base + other, plots_dir / "shapes.png")) + ")", ""]
         md += [_commands(res, _sources_of(res, lambda r: r["shape"] != "cuboid")), ""]
     else:

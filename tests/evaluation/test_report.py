@@ -150,7 +150,7 @@ def test_report_with_every_section_plots_and_commands(tmp_path, capsys):
         for sk in ("PG", "GP"):
             recs.append(rec(i, sampler="heuristic", skeleton=sk, shape="cylinder", found=i < 2, success=False,
                             outcome="step_missed" if i < 2 else "no_plan", failed_step=0 if i < 2 else None,
-                            failed_skill="pull_right" if i < 2 else ""))
+                            failed_skill="pull_right" if i < 2 else "", contact_lost=i < 2))
     first = run_folder(tmp_path / "seeds-a", [r for r in recs if r["seed"] < 3], command="rpo eval multistep --seed 0 --trials 3")
     second = run_folder(tmp_path / "seeds-b", [r for r in recs if r["seed"] >= 3], command="rpo eval multistep --seed 3 --trials 3")
     grasp = single_folder(tmp_path / "ss", "grasp_reorient", [
@@ -167,7 +167,7 @@ def test_report_with_every_section_plots_and_commands(tmp_path, capsys):
     assert "rpo eval single-step --skill grasp_reorient" in text
     assert "| P→G | gat_cvae | 6 | 100.0 [61–100] | 96.9 ± 2.3 |" in text  # beside the paper's Table 1
     assert "| P→G | heuristic | 6 | 50.0 [19–81] | 32.2 ± 6.5 |" in text
-    assert "missed pull_right 2" in text  # the cylinder's failures, by skill
+    assert "missed pull_right 2; (palm contact lost in 2 of them)" in text  # the cylinder's failures, by skill
     assert "| joint > indep | **holds** |" in text and "| robust to depth noise | **holds** |" in text
     plots = sorted(p.name for p in (out / "report-plots").glob("*.png"))
     assert {"table1.png", "noise.png", "shapes.png", "failures.png", "fig4.png", "planning_time.png"} <= set(plots)
