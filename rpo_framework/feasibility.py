@@ -916,12 +916,26 @@ def _track(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarr
     return Q
 
 
-def _midpose(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """The pose halfway between ``A`` and ``B`` (linear translation, slerp)."""
-    T = np.eye(4)
-    T[:3, :3] = slerp_rotations(A[:3, :3], B[:3, :3], np.array([0.5]))[0]
-    T[:3, 3] = 0.5 * (A[:3, 3] + B[:3, 3])
-    return T
+def _densifies(robot: Robot, arm: str, A: np.ndarray, B: np.ndarray, qa: np.ndarray, qb: np.ndarray,
+               pieces: int = 4) -> bool:
+    """Whether the step from ``qa`` (palm at ``A``) to ``qb`` (at ``B``) survives execution's
+    densification: at ``pieces - 1`` poses between ``A`` and ``B`` (linear translation,
+    slerp) the local IK, seeded from the previous one, lands within ``EXEC_JUMP`` of the
+    joint-space interpolation (execution falls back to that interpolation, off the
+    Cartesian path, where it does not)."""
+    f = np.arange(1, pieces) / pieces
+    rots = slerp_rotations(A[:3, :3], B[:3, :3], f)
+    q_prev = qa
+    for n, fn in enumerate(f):
+        T = np.eye(4)
+        T[:3, :3] = rots[n]
+        T[:3, 3] = (1 - fn) * A[:3, 3] + fn * B[:3, 3]
+        q_lin = (1 - fn) * qa + fn * qb
+        sol = _local_ik(robot, arm, T, q_prev)
+        if sol is None or np.max(np.abs(sol - q_lin)) >= EXEC_JUMP:
+            return False
+        q_prev = sol
+    return True
 
 
 def _track_layers(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarray, direction: int,
@@ -933,8 +947,8 @@ def _track_layers(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: n
     reachable. Here each arm's layer ``k`` holds the local IK answers seeded from the
     nodes of layer ``k - 1`` and a few global solutions (:func:`ik_candidates`), within the
     joint limits; a node joins when some node before it is within ``max_joint_jump`` and,
-    for a jump over ``EXEC_JUMP``, the pose halfway between the two waypoints is solved
-    within ``EXEC_JUMP`` of the joint midpoint from it (as execution densifies the path).
+    for a jump over ``EXEC_JUMP / 2``, the step survives execution's densification
+    (:func:`_densifies`).
     Each layer keeps the ``layer_width`` nodes whose largest jump so far is smallest; the
     path ends at the best node of the last layer. The arms are searched independently
     (collisions are checked on the result, as for :func:`_track`)."""
@@ -953,7 +967,6 @@ def _track_layers(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: n
             cands = [_local_ik(robot, arm, T, q) for q in nodes]
             cands += list(itertools.islice(ik_candidates(robot, arm, T, nodes[0], st.layer_global + 1),
                                            st.layer_global + 1))
-            mid = None
             found: list[tuple[float, np.ndarray, int]] = []
             for c in cands:
                 if c is None or np.any(c < lo_a) or np.any(c > hi_a):
@@ -965,12 +978,8 @@ def _track_layers(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: n
                     j = _jump(q, c)
                     if j > st.max_joint_jump:
                         break
-                    if j > EXEC_JUMP:
-                        mid = _midpose(seg.palm[arm][k_prev], T) if mid is None else mid
-                        q_mid = 0.5 * (q + c)
-                        sol = _local_ik(robot, arm, mid, q_mid)
-                        if sol is None or np.max(np.abs(sol - q_mid)) >= EXEC_JUMP:
-                            continue
+                    if j > EXEC_JUMP / 2 and not _densifies(robot, arm, seg.palm[arm][k_prev], T, q, c):
+                        continue
                     found.append((max(cost[pi], j), c, int(pi)))
                     break
             if not found:
@@ -992,8 +1001,9 @@ def _track_layers(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: n
     return Q
 
 
-#: rad: a joint change between checked waypoints above which :func:`_track_layers` checks
-#: the pose halfway (execution falls back to joint interpolation beyond this).
+#: rad: how far from the joint interpolation execution's IK may land between checked
+#: waypoints before it falls back to the interpolation (see ``skills_base._densify``);
+#: :func:`_track_layers` checks the steps it takes against it.
 EXEC_JUMP = 0.2
 
 
