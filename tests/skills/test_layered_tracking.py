@@ -2,8 +2,8 @@
 
 The fixture ``data/carry_layers.npz`` is one grasp-reorient carry (both palms turning the
 object 90 degrees, 11 waypoints) and the start configuration it is tracked from, taken
-from the skills benchmark's stream: tracking from that configuration drives the left arm
-into a joint limit at waypoint 8 although every waypoint is reachable. Only the robot's
+from the skills benchmark's stream: tracking from that configuration switches branch (a
+joint jump of 0.76 rad at waypoint 7) although every waypoint is reachable. Only the robot's
 kinematics matter here, so the pybullet robot in an empty scene is enough.
 """
 
@@ -40,12 +40,12 @@ def _case():
     return arms, seg, d["prev"], int(d["direction"])
 
 
-def test_layers_continue_a_carry_that_tracking_drives_into_a_limit(robot):
+def test_layers_continue_a_carry_where_tracking_switches_branch(robot):
     arms, seg, prev, direction = _case()
     st = F.FeasibilitySettings()
     lo, hi = F._limits(robot, st.joint_limit_margin)
     plain = F._track(robot, arms, seg, prev, direction, st, lo, hi)
-    assert isinstance(plain, str) and "joint limit" in plain
+    assert isinstance(plain, str) and "joint jump" in plain
 
     Q = F._track_layers(robot, arms, seg, prev, direction, st, lo, hi)
     assert not isinstance(Q, str), Q
