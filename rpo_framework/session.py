@@ -95,7 +95,7 @@ class Session:
     def plan(self, progress: Callable[[dict], None] | None = None) -> tuple[Plan, Observation, np.ndarray]:
         obs, root = self.observe_root()
         start = self.backend.object_pose()
-        goals = [G @ invert(start) for G in self.task.goal_poses(self.task.start_pose())]
+        goals = [G @ invert(start) for G in self.goal_poses()]
         T_des = goals[0]
         self.T_des, self.T_des_equivalent = T_des, goals[1:]
         p = self.task.planner
@@ -103,6 +103,10 @@ class Session:
                              rng=np.random.default_rng(self.seed), surfaces={s.name: s for s in self.task.surfaces},
                              surface_points=obs.surface_points, progress=progress, goal_alternatives=goals[1:])
         return result, obs, T_des
+
+    def goal_poses(self) -> list[np.ndarray]:
+        """The goal pose the planner aims at, then its symmetric equivalents (world frame)."""
+        return self.task.goal_poses(self.task.start_pose())
 
     def execute(self, plan: Plan, on_step: Callable[[StepOutcome], None] | None = None,
                 progress: Callable[[dict], None] | None = None) -> list[StepOutcome]:
@@ -216,15 +220,21 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
         if plan_result.found and execute:
             report.executed = session.execute(plan_result, on_step, progress)
             report.replans = session.replans
-            report.final_pose = session.backend.object_pose()
-            cm, deg = min((pose_error(report.final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
-            report.pose_error_cm, report.pose_error_deg = cm, deg
-            ex = task.execution
-            # every step of the skeleton ran and the object ends at the goal (a step that missed
-            # its subgoal and was recovered by replanning stays in the report)
-            last = report.executed[-1] if report.executed else None
-            report.success = (last is not None and last.step == len(plan_result.steps) - 1
-                              and cm <= ex.success_cm and deg <= ex.success_deg)
+            measure_execution(report, task, session.backend.object_pose(), goals)
         return report
     finally:
         session.close()
+
+
+def measure_execution(report: RunReport, task: Task, final_pose: np.ndarray, goals: list[np.ndarray]) -> None:
+    """The final pose, its error to the nearest of ``goals`` and success, into ``report``:
+    every step of the skeleton ran and the object ends within the task's success
+    thresholds (a step that missed its subgoal and was recovered by replanning stays in
+    the report)."""
+    report.final_pose = final_pose
+    cm, deg = min((pose_error(final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
+    report.pose_error_cm, report.pose_error_deg = cm, deg
+    ex = task.execution
+    last = report.executed[-1] if report.executed else None
+    report.success = (last is not None and report.plan is not None and last.step == len(report.plan.steps) - 1
+                      and cm <= ex.success_cm and deg <= ex.success_deg)
