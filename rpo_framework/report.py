@@ -66,6 +66,8 @@ def write_outputs(report: RunReport, out_dir: Path) -> None:
         "goal_pose": to_pose7(report.goal_pose).tolist() if report.goal_pose is not None else None,
         "steps": [step_dict(s) for s in (plan.steps if plan else [])],
     }
+    if report.cloud is not None:  # planned for a user's cloud (rpo_framework.cloud)
+        plan_data["cloud"] = report.cloud
     (out_dir / "plan.json").write_text(json.dumps(plan_data, indent=2))
     (out_dir / "stats.json").write_text(json.dumps(report.as_dict(), indent=2))
     _save_png(report.images.get("before"), out_dir / "scene_0_before.png")

@@ -44,6 +44,8 @@ class RunReport:
     success: bool = False
     images: dict[str, np.ndarray] = field(default_factory=dict)
     replans: list[dict] = field(default_factory=list)
+    # what the plan was made from when it was a user's cloud (rpo_framework.cloud), else None
+    cloud: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         stats = self.plan.stats.as_dict() if self.plan else {}
@@ -63,6 +65,7 @@ class RunReport:
                           "reason": o.result.reason} for o in self.executed],
             "replans": self.replans,
             "stats": stats,
+            "cloud": self.cloud,
         }
 
 
