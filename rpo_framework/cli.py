@@ -6,6 +6,7 @@ Errors a user can cause are printed as one message (no traceback) with exit stat
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import sys
@@ -26,6 +27,10 @@ out = Console()
 err = Console(stderr=True)
 
 SetOpt = typer.Option(None, "--set", help="Override a task value: dotted.key=value (repeatable).")
+CloudOpt = typer.Option(None, "--cloud", help="Plan for the object seen in this segmented point cloud (.ply, .pcd or "
+                        ".npy; metres, world frame) instead of the simulated one (docs/clouds.md).")
+CloudFrameOpt = typer.Option(None, "--cloud-frame", help="Transform from the cloud's frame to the world: 16 numbers "
+                             "(4x4, row by row), 7 (x y z qx qy qz qw) or a .npy/.txt file of them.")
 
 
 def _version(value: bool) -> None:
@@ -103,28 +108,35 @@ def _stdout_to_stderr():
 
 
 def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, as_json: bool,
-                 execute: bool) -> None:
+                 execute: bool, cloud: tuple[Path | None, str | None] = (None, None)) -> None:
     from .report import print_report
 
     if as_json:
         with _stdout_to_stderr():
-            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute)
+            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, cloud=cloud)
         data = report.as_dict()
         data["out"] = str(out_dir)
         typer.echo(json.dumps(data, indent=2))
     else:
-        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, console=out)
+        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, console=out, cloud=cloud)
         print_report(report, out, executed=execute, out_dir=out_dir)
     ok = report.success if execute else bool(report.plan and report.plan.found)
     raise typer.Exit(0 if ok else 1)
 
 
 def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, execute: bool,
-                       console: Console = err):
+                       console: Console = err, cloud: tuple[Path | None, str | None] = (None, None)):
     from .report import write_outputs
     from .session import run_task
 
     t, reg, seed = _load(task, set_, seed)
+    runner = run_task
+    if cloud != (None, None):  # --cloud: read and checked before any scene is built
+        from .cloud import load_cloud_object, run_cloud_task
+
+        if cloud[0] is None:
+            raise RpoError("--cloud-frame needs --cloud FILE")
+        runner = functools.partial(run_cloud_task, cloud=load_cloud_object(t, *cloud))
     out_dir = out_dir or Path("runs") / f"{t.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     with console.status(f"[bold]{t.name}[/]: building the scene…") as status:
         def progress(info: dict) -> None:
@@ -134,7 +146,7 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
         def on_step(o) -> None:
             status.update(f"[bold]{t.name}[/]: executed step {o.step + 1} ({o.skill})")
 
-        report = run_task(t, reg, seed=seed, execute=execute, progress=progress, on_step=on_step)
+        report = runner(t, reg, seed=seed, execute=execute, progress=progress, on_step=on_step)
     write_outputs(report, out_dir)
     return report, out_dir
 
@@ -142,17 +154,19 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
 @app.command()
 def plan(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
          set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder."),
-         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+         cloud: Optional[Path] = CloudOpt, cloud_frame: Optional[str] = CloudFrameOpt) -> None:
     """Build the scene, observe and plan; do not execute."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=False)
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=False, cloud=(cloud, cloud_frame))
 
 
 @app.command()
 def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
         set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/<task>-<time>/)."),
-        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+        cloud: Optional[Path] = CloudOpt, cloud_frame: Optional[str] = CloudFrameOpt) -> None:
     """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True)
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, cloud=(cloud, cloud_frame))
 
 
 @app.command()
