@@ -59,7 +59,7 @@ from .geometry import transform_points
 from .interfaces import CloudState, Observation
 from .perception import OBJECT_VOXEL, voxel_downsample
 from .session import RunReport, Session, measure_execution, open_session
-from .task import OBJECT_SIDE_RANGE, MeshShape, ObjectSpec, PoseSpec, Task, _check_regular_file, _os_reason
+from .task import OBJECT_SIDE_RANGE, POSITION_LIMIT, MeshShape, ObjectSpec, PoseSpec, Task, _check_regular_file, _os_reason
 from .task import shape_symmetries
 
 #: File formats of ``--cloud`` (by suffix, any case).
@@ -83,15 +83,13 @@ RIGID_TOL = 1e-4
 
 @contextlib.contextmanager
 def _quiet_c_output() -> Iterator[None]:
-    """Silence C-level output on stdout and stderr (Open3D's PLY reader prints "RPly: ..."
-    there for a broken file; the error that follows is the one message)."""
-    fds = []
+    """Silence C-level output on stdout and stderr, buffered output included (Open3D's PLY
+    reader prints "RPly: ..." there for a broken file; the error that follows is the one
+    message)."""
     for stream in (sys.stdout, sys.stderr):
-        try:
+        with contextlib.suppress(AttributeError, OSError, ValueError):
             stream.flush()
-            fds.append(stream.fileno())
-        except (AttributeError, OSError, ValueError):  # captured or replaced streams
-            pass
+    fds = [1, 2]  # C code writes to the descriptors, whatever Python's streams are
     saved = [os.dup(fd) for fd in fds]
     try:
         with open(os.devnull, "wb") as null:
@@ -99,6 +97,10 @@ def _quiet_c_output() -> Iterator[None]:
                 os.dup2(null.fileno(), fd)
         yield
     finally:
+        with contextlib.suppress(OSError, AttributeError):  # C stdio buffers go to /dev/null too
+            import ctypes
+
+            ctypes.CDLL(None).fflush(None)
         for fd, s in zip(fds, saved):
             os.dup2(s, fd)
             os.close(s)
@@ -147,7 +149,7 @@ def _read_npy(path: Path, what: str) -> np.ndarray:
         arr = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RpoError(f"{what}: not a NumPy .npy array ({reason[:200]})") from None
+        raise RpoError(f"{what}: not a NumPy .npy array of numbers ({reason[:200]})") from None
     if not isinstance(arr, np.ndarray):  # an .npz archive named .npy
         with contextlib.suppress(Exception):
             arr.close()
@@ -305,16 +307,23 @@ def load_cloud_object(task: Task, path: str | Path, frame: Any = None) -> CloudO
     return cloud_object(task, P, source=str(path), frame=T)
 
 
-def cloud_object(task: Task, points: np.ndarray, source: str = "cloud", frame: np.ndarray | None = None) -> CloudObject:
-    """The :class:`CloudObject` of world-frame ``points`` (N, 3) for ``task``."""
+def cloud_object(task: Task, points: np.ndarray, source: str | None = None,
+                 frame: np.ndarray | None = None) -> CloudObject:
+    """The :class:`CloudObject` of world-frame ``points`` (N, 3) for ``task`` (``source``
+    names them in messages: the file)."""
     import trimesh
 
     P = np.asarray(points, float).reshape(-1, 3)
-    what = f"cloud {source}"
+    what = "cloud" if source is None else f"cloud {source}"
     if not len(P):
         raise RpoError(f"{what}: the cloud holds no points")
     if not np.all(np.isfinite(P)):
         raise RpoError(f"{what}: points with NaN or infinite coordinates")
+    far = float(np.abs(P).max())
+    if far > POSITION_LIMIT:
+        raise RpoError(f"{what}: far off the task's surfaces: it has points {far:.3g} m from the robot's origin "
+                       f"(positions are within {POSITION_LIMIT:g} m; is it in metres, in the robot's world frame? "
+                       f"see --cloud-frame)")
     dense = voxel_downsample(P, OBJECT_VOXEL)
     if len(dense) < MIN_CLOUD_POINTS:
         raise RpoError(f"{what}: too few points: {len(dense)} distinct points on the {OBJECT_VOXEL * 1000:g} mm grid "
@@ -347,7 +356,7 @@ def cloud_object(task: Task, points: np.ndarray, source: str = "cloud", frame: n
     if ext.min() < lo or ext.max() > hi:
         raise RpoError(f"{what}: the object it shows is {np.round(ext, 4).tolist()} m in the task's start orientation; "
                        f"each side must be within [{lo:g}, {hi:g}] m")
-    return CloudObject(source=source, points=P, dense=dense, surface=surf.name, pose=pose, hull=hull, frame=frame)
+    return CloudObject(source=source or "(points)", points=P, dense=dense, surface=surf.name, pose=pose, hull=hull, frame=frame)
 
 
 def support_surface(task: Task, dense: np.ndarray, what: str = "cloud") -> Any:
