@@ -59,8 +59,8 @@ from .geometry import transform_points
 from .interfaces import CloudState, Observation
 from .perception import OBJECT_VOXEL, voxel_downsample
 from .session import RunReport, Session, measure_execution, open_session
-from .task import OBJECT_SIDE_RANGE, POSITION_LIMIT, MeshShape, ObjectSpec, PoseSpec, Task, _check_regular_file, _os_reason
-from .task import shape_symmetries
+from .task import OBJECT_SIDE_RANGE, POSITION_LIMIT, MeshShape, ObjectSpec, PoseSpec, Task, shape_symmetries
+from .task import _check_regular_file, _os_reason
 
 #: File formats of ``--cloud`` (by suffix, any case).
 CLOUD_SUFFIXES = (".ply", ".pcd", ".npy")
@@ -128,9 +128,14 @@ def read_cloud(path: str | Path) -> np.ndarray:
         P = _read_npy(path, what)
     else:
         o3d = import_open3d()
-        with _quiet_c_output():
-            pcd = o3d.io.read_point_cloud(str(path), format=suffix[1:], remove_nan_points=False,
-                                          remove_infinite_points=False)
+        try:
+            with _quiet_c_output():
+                pcd = o3d.io.read_point_cloud(str(path), format=suffix[1:], remove_nan_points=False,
+                                              remove_infinite_points=False)
+        except (RuntimeError, MemoryError, ValueError, OSError) as exc:  # e.g. a header that asks for 10^12 points
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise RpoError(f"{what}: Open3D cannot read it as a {suffix[1:].upper()} point cloud "
+                           f"({reason[:200]})") from None
         P = np.asarray(pcd.points, dtype=float).reshape(-1, 3).copy()
         if len(P) == 0:
             raise RpoError(f"{what}: no points read (the file holds none, or it is not a {suffix[1:].upper()} "
@@ -147,7 +152,7 @@ def read_cloud(path: str | Path) -> np.ndarray:
 def _read_npy(path: Path, what: str) -> np.ndarray:
     try:
         arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
+    except (ValueError, OSError, EOFError, MemoryError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RpoError(f"{what}: not a NumPy .npy array of numbers ({reason[:200]})") from None
     if not isinstance(arr, np.ndarray):  # an .npz archive named .npy
@@ -346,7 +351,8 @@ def cloud_object(task: Task, points: np.ndarray, source: str | None = None,
     except Exception:  # qhull fails on flat or degenerate point sets
         ok = False
     if not ok:
-        raise RpoError(f"{what}: the cloud encloses no volume above the surface {surf.name!r} (its convex hull is flat)")
+        raise RpoError(f"{what}: the cloud encloses no volume above the surface {surf.name!r} "
+                       f"(its convex hull is flat)")
     R = task.start_pose()[:3, :3]
     body = np.asarray(hull.vertices) @ R  # the hull's vertices in the start orientation's axes
     center = R @ ((body.min(axis=0) + body.max(axis=0)) / 2)
@@ -356,7 +362,8 @@ def cloud_object(task: Task, points: np.ndarray, source: str | None = None,
     if ext.min() < lo or ext.max() > hi:
         raise RpoError(f"{what}: the object it shows is {np.round(ext, 4).tolist()} m in the task's start orientation; "
                        f"each side must be within [{lo:g}, {hi:g}] m")
-    return CloudObject(source=source or "(points)", points=P, dense=dense, surface=surf.name, pose=pose, hull=hull, frame=frame)
+    return CloudObject(source=source or "(points)", points=P, dense=dense, surface=surf.name, pose=pose, hull=hull,
+                       frame=frame)
 
 
 def support_surface(task: Task, dense: np.ndarray, what: str = "cloud") -> Any:

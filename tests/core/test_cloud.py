@@ -351,3 +351,40 @@ def test_a_cloud_session_does_not_execute(task):
             session.execute(None)
     finally:
         session.close()
+
+
+def test_a_header_that_asks_for_a_trillion_points(tmp_path, task):
+    """Open3D's PCD reader throws std::bad_alloc for it: one message, not a MemoryError."""
+    save_cloud(tmp_path / "c.pcd", box_cloud(task, 300))
+    data = (tmp_path / "c.pcd").read_bytes().replace(b"POINTS 300", b"POINTS 999999999999")
+    (tmp_path / "c.pcd").write_bytes(data.replace(b"WIDTH 300", b"WIDTH 999999999999"))
+    with pytest.raises(RpoError, match="(Open3D cannot read it|no points read)"):
+        read_cloud(tmp_path / "c.pcd")
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".pcd", ".npy"])
+def test_fuzzed_cloud_files_are_read_or_refused_in_one_message(tmp_path, task, suffix):
+    """Byte flips, insertions and truncations of a good file (seeded): each is planned for
+    or refused with an RpoError, never another exception."""
+    good = save_cloud(tmp_path / f"good{suffix}", box_cloud(task, 400)).read_bytes()
+    rng = np.random.default_rng(sum(map(ord, suffix)))
+    outcomes = {"ok": 0, "refused": 0}
+    for k in range(40):
+        data = bytearray(good)
+        for _ in range(int(rng.integers(1, 4))):
+            kind, at = int(rng.integers(3)), int(rng.integers(len(data)))
+            if kind == 0:
+                data[at] ^= 1 << int(rng.integers(8))
+            elif kind == 1:
+                data[at:at] = bytes(rng.integers(0, 256, int(rng.integers(1, 16)), dtype=np.uint8))
+            else:
+                del data[at:]
+        path = tmp_path / f"f{k}{suffix}"
+        path.write_bytes(bytes(data))
+        try:
+            load_cloud_object(task, path)
+            outcomes["ok"] += 1
+        except RpoError as exc:
+            assert str(exc) and "\n" not in str(exc)
+            outcomes["refused"] += 1
+    assert outcomes["refused"] > 0
