@@ -1,12 +1,14 @@
-"""The ``rpo`` command line: plugins, validate, plan, run, datagen, train, eval single-step.
+"""The ``rpo`` command line: plugins, validate, schema, plan, run, datagen, train, eval single-step.
 
-Errors a user can cause are printed as one message (no traceback) with exit status 2.
+``plan``, ``run`` and ``validate`` are thin layers over the Python API
+(:mod:`rpo_framework.api`, re-exported as :mod:`rpo`): they parse options, show progress and
+print the report. Errors a user can cause are printed as one message (no traceback) with
+exit status 2.
 """
 
 from __future__ import annotations
 
 import contextlib
-import functools
 import json
 import os
 import sys
@@ -68,22 +70,18 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Print a JSON lis
 @app.command()
 def validate(task: Path = typer.Argument(..., help="Task YAML file."), set_: Optional[List[str]] = SetOpt) -> None:
     """Check a task file (schema, references and plugin names); exit 2 listing every problem."""
-    from .registry import get_registry
-    from .task import load_task
+    from .api import load_task
 
-    t = load_task(task, set_ or [], registry=get_registry())
+    t = load_task(task, set_ or [])
     typer.echo(f"{task}: valid task {t.name!r} ({len(t.skeleton)} steps: {' -> '.join(t.skill_names())})")
 
 
-def _load(task: Path, set_: list[str] | None, seed: int | None):
-    from .registry import get_registry
-    from .task import load_task
+@app.command()
+def schema() -> None:
+    """Print the JSON Schema of task files, for an editor's YAML extension (docs/tasks.md)."""
+    from .api import task_schema
 
-    if seed is not None and not 0 <= seed < 2**63:
-        raise RpoError(f"--seed must be a non-negative integer below 2**63, got {seed}")
-    reg = get_registry()
-    t = load_task(task, set_ or [], registry=reg)
-    return t, reg, (t.planner.seed if seed is None else seed)
+    typer.echo(json.dumps(task_schema(), indent=2))
 
 
 @contextlib.contextmanager
@@ -108,35 +106,32 @@ def _stdout_to_stderr():
 
 
 def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, as_json: bool,
-                 execute: bool, cloud: tuple[Path | None, str | None] = (None, None)) -> None:
+                 execute: bool, gui: bool = False, cloud: tuple[Path | None, str | None] = (None, None)) -> None:
     from .report import print_report
 
     if as_json:
         with _stdout_to_stderr():
-            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, cloud=cloud)
+            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui, cloud=cloud)
         data = report.as_dict()
         data["out"] = str(out_dir)
         typer.echo(json.dumps(data, indent=2))
     else:
-        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, console=out, cloud=cloud)
+        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui, console=out, cloud=cloud)
         print_report(report, out, executed=execute, out_dir=out_dir)
     ok = report.success if execute else bool(report.plan and report.plan.found)
     raise typer.Exit(0 if ok else 1)
 
 
 def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, execute: bool,
-                       console: Console = err, cloud: tuple[Path | None, str | None] = (None, None)):
-    from .report import write_outputs
-    from .session import run_task
+                       gui: bool = False, console: Console = err, cloud: tuple[Path | None, str | None] = (None, None)):
+    """``rpo.run`` with a live status line; the files go to ``--out`` or ``runs/<task>-<time>/``."""
+    from . import api
 
-    t, reg, seed = _load(task, set_, seed)
-    runner = run_task
-    if cloud != (None, None):  # --cloud: read and checked before any scene is built
-        from .cloud import load_cloud_object, run_cloud_task
-
-        if cloud[0] is None:
-            raise RpoError("--cloud-frame needs --cloud FILE")
-        runner = functools.partial(run_cloud_task, cloud=load_cloud_object(t, *cloud))
+    api.check_seed(seed, "--seed")
+    api.check_out_dir(out_dir)
+    if cloud[0] is None and cloud[1] is not None:
+        raise RpoError("--cloud-frame needs --cloud FILE")
+    t = api.load_task(task, set_ or [])
     out_dir = out_dir or Path("runs") / f"{t.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     with console.status(f"[bold]{t.name}[/]: building the scene…") as status:
         def progress(info: dict) -> None:
@@ -146,8 +141,9 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
         def on_step(o) -> None:
             status.update(f"[bold]{t.name}[/]: executed step {o.step + 1} ({o.skill})")
 
-        report = runner(t, reg, seed=seed, execute=execute, progress=progress, on_step=on_step)
-    write_outputs(report, out_dir)
+        report = api.run(t, seed, execute=execute, gui=gui, progress=progress, on_step=on_step, cloud=cloud[0],
+                         cloud_frame=cloud[1])
+    api.write_outputs(report, out_dir)
     return report, out_dir
 
 
@@ -164,15 +160,17 @@ def plan(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optiona
 def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
         set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/<task>-<time>/)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+        gui: bool = typer.Option(False, "--gui", help="Watch it in the backend's viewer: execution in real time, each "
+                                 "step's planned clouds and palm contacts drawn (needs a display; exit 2 at once without)."),
         cloud: Optional[Path] = CloudOpt, cloud_frame: Optional[str] = CloudFrameOpt) -> None:
     """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, cloud=(cloud, cloud_frame))
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, gui=gui, cloud=(cloud, cloud_frame))
 
 
 @app.command()
 def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate data for (e.g. pull_right)."),
             samples: int = typer.Option(1000, help="Kept samples to generate."),
-            out_dir: Optional[Path] = typer.Option(None, "--out", help="Dataset folder."),
+            out_dir: Optional[Path] = typer.Option(None, "--out", help="Dataset folder (with --export-view: the view file)."),
             workers: int = typer.Option(0, help="Local worker processes (default: all cores)."),
             executor: str = typer.Option("local", help="local | ray"),
             address: Optional[str] = typer.Option(None, help="Ray cluster address (default: a local Ray instance)."),
@@ -184,9 +182,21 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
                                                            help="Cuboid side lengths MIN MAX in metres (recorded in the manifest)."),
             oracle_set: Optional[List[str]] = typer.Option(None, "--oracle-set",
                                                            help="Oracle sampler setting KEY=VALUE (YAML value; recorded in the manifest); repeatable."),
-            inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit.")) -> None:
+            inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit."),
+            export_view: Optional[Path] = typer.Option(None, "--export-view",
+                                                       help="Write the training view of this dataset folder to --out (a *.view.npz file) and exit.")) -> None:
     """Generate self-supervised training data from real skill executions (oracle sampler)."""
     import os
+
+    if export_view is not None:
+        from .datagen.view import export_view as write_view
+
+        if out_dir is None:
+            raise RpoError("rpo datagen --export-view DIR needs --out FILE.view.npz")
+        info = write_view(export_view, out_dir)
+        out.print(f"wrote {info['path']}: {info['samples']} samples, {info['bytes'] / 2**20:.1f} MiB "
+                  f"(manifest sha256 {info['manifest_sha256'][:12]})")
+        return
 
     if inspect is not None:
         from .datagen.inspect import summarize
@@ -252,7 +262,7 @@ def _check_resumable(out_dir: Path) -> None:
 @app.command()
 def train(skill: str = typer.Option(..., help="Skill whose sampler to train (e.g. pull_right)."),
           model: str = typer.Option("joint_mask", help="joint_mask | indep_mask | joint_trans | pointnet"),
-          data: List[Path] = typer.Option(..., help="Dataset folder made by rpo datagen (repeat to train on several)."),
+          data: List[Path] = typer.Option(..., help="Dataset folder made by rpo datagen, or its training view (*.view.npz); repeat to train on several."),
           out_dir: Optional[Path] = typer.Option(None, "--out", help="Run folder (default models/<model>/<skill>/, where the samplers look)."),
           epochs: int = typer.Option(100, help="Maximum epochs (early stopping on validation loss)."),
           batch_size: int = typer.Option(64, help="Batch size."),

@@ -1,8 +1,9 @@
 """Planning for an object known only from the user's own point cloud (``--cloud FILE``).
 
-``rpo plan TASK --cloud object.ply`` plans the task's skeleton for the object seen in a
-segmented cloud instead of the one the simulator builds from the task's shape; ``rpo run``
-with the same option then executes the plan in the simulator, with the task's true object.
+``rpo plan TASK --cloud object.ply`` (``rpo.plan(task, cloud=...)``) plans the task's
+skeleton for the object seen in a segmented cloud instead of the one the simulator builds
+from the task's shape; ``rpo run`` with the same option (``rpo.execute``) then executes the
+plan in the simulator, with the task's true object (:meth:`CloudSession.execution_session`).
 
 What comes from where:
 
@@ -58,7 +59,7 @@ from .geometry import downsample_uniform, from_pose7, import_open3d, invert, mak
 from .geometry import transform_points
 from .interfaces import CloudState, Observation
 from .perception import OBJECT_VOXEL, voxel_downsample
-from .session import RunReport, Session, measure_execution, open_session
+from .session import RunReport, Session, execute_run, open_session, plan_run
 from .task import OBJECT_SIDE_RANGE, POSITION_LIMIT, MeshShape, ObjectSpec, PoseSpec, Task, shape_symmetries
 from .task import _check_regular_file, _os_reason
 
@@ -432,10 +433,12 @@ def cloud_observation(obj: CloudObject, surface_points: dict[str, np.ndarray], n
 
 class CloudSession(Session):
     """A session on the planning scene (the cloud's hull as the object) whose planner
-    observes the user's cloud and aims at the cloud's goal (:func:`open_cloud_session`)."""
+    observes the user's cloud and aims at the cloud's goal (:func:`open_cloud_session`).
+    It plans only; :meth:`execution_session` gives the scene to execute the plan in."""
 
     cloud: CloudObject
     goals: list[np.ndarray]
+    source_task: Task  # the task as given (its object built from its shape)
 
     def goal_poses(self) -> list[np.ndarray]:
         return self.goals
@@ -449,11 +452,39 @@ class CloudSession(Session):
         return obs, root
 
     def execute(self, plan: Any, on_step: Any = None, progress: Any = None) -> list:
-        raise RuntimeError("a cloud session only plans (its object is the cloud's hull); execute the plan in the "
-                           "task's own session, as run_cloud_task does")
+        raise RuntimeError("a cloud session only plans (its object is the cloud's hull); execute the plan in "
+                           "execution_session(), as rpo.execute and run_cloud_task do")
+
+    def execution_session(self, report: RunReport | None = None) -> Session:
+        """Close this planning scene and open the task's own (the true object, built from
+        the task's shape at its start) to execute the plan in, aiming at the same goal.
+        With ``report`` (from ``plan_run`` here), its ``before`` picture becomes the true
+        scene's and its ``cloud`` entry gets ``pose_vs_true_object``: how far the cloud's
+        object frame is from the true object's (cm / deg, up to the shape's symmetries)."""
+        T_des, T_des_equivalent = self.T_des, self.T_des_equivalent
+        self.close()
+        session = open_session(self.source_task, self.registry, self.seed)
+        session.T_des, session.T_des_equivalent = T_des, T_des_equivalent
+        if report is not None:
+            try:
+                report.images["before"] = session.backend.render()
+                true_start = session.backend.object_pose()
+                cm, deg = min((pose_error(self.cloud.pose, true_start @ S)
+                               for S in shape_symmetries(self.source_task.object.shape)), key=lambda e: (e[1], e[0]))
+                report.cloud = {**(report.cloud or self.cloud.summary()),
+                                "pose_vs_true_object": {"cm": round(cm, 3), "deg": round(deg, 3)}}
+            except BaseException:
+                session.close()
+                raise
+        return session
+
+    def close(self) -> None:
+        if not getattr(self, "_closed", False):
+            self._closed = True
+            super().close()
 
 
-def open_cloud_session(task: Task, obj: CloudObject, registry: Any = None, seed: int | None = None):
+def open_cloud_session(task: Task, obj: CloudObject, registry: Any = None, seed: int | None = None) -> CloudSession:
     """The planning session of ``task`` for the cloud's object (see the module notes)."""
     with tempfile.TemporaryDirectory(prefix="rpo_cloud_") as tmp:
         derived = planning_task(task, obj, Path(tmp) / "cloud_hull.obj")
@@ -462,50 +493,56 @@ def open_cloud_session(task: Task, obj: CloudObject, registry: Any = None, seed:
     # build_scene let the hull settle; the plan is made for the pose the cloud shows
     base.backend.set_object_pose(obj.pose)
     session = CloudSession(base.task, base.registry, base.backend, base.steps, base.seed)
-    session.cloud, session.goals = obj, goals
+    session.cloud, session.goals, session.source_task = obj, goals, task
     return session
+
+
+def as_cloud_object(task: Task, cloud: Any, frame: Any = None) -> CloudObject:
+    """What the Python API's ``cloud`` argument may be, as a :class:`CloudObject`: the
+    path of a ``.ply`` / ``.pcd`` / ``.npy`` file, an (N, 3) array of points or a
+    :class:`CloudObject`; ``frame`` as ``--cloud-frame`` (from the cloud's frame to the
+    world). One :class:`RpoError` for anything that cannot be planned for."""
+    if isinstance(cloud, CloudObject):
+        if frame is not None:
+            raise RpoError("cloud_frame applies to a cloud file or an array of points, not to a CloudObject")
+        return cloud
+    if isinstance(cloud, (str, os.PathLike)):
+        return load_cloud_object(task, cloud, frame)
+    try:
+        P = np.asarray(cloud, dtype=float)
+    except (TypeError, ValueError):
+        raise RpoError(f"cloud: expected the path of a point-cloud file, an (N, 3) array of points or a CloudObject, "
+                       f"got {type(cloud).__name__}") from None
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise RpoError(f"cloud: expected an array of shape (N, 3) (x, y, z in metres), got shape {P.shape}")
+    bad = ~np.isfinite(P).all(axis=1)
+    if bad.any():
+        raise RpoError(f"cloud: {int(bad.sum())} of {len(P)} points have NaN or infinite coordinates")
+    T = None if frame is None else parse_frame(frame)
+    return cloud_object(task, P if T is None else transform_points(T, P), source="(array)", frame=T)
 
 
 def run_cloud_task(task: Task, registry: Any = None, seed: int | None = None, execute: bool = True,
                    progress: Callable[[dict], None] | None = None, on_step: Callable[[Any], None] | None = None, *,
-                   cloud: CloudObject) -> RunReport:
+                   cloud: Any, cloud_frame: Any = None) -> RunReport:
     """:func:`~rpo_framework.session.run_task` for the object of a cloud (the same
-    arguments, and ``cloud`` from :func:`load_cloud_object`): plan in the planning scene
-    (the cloud's hull as the object, the user's cloud as the observation); with
-    ``execute``, run the plan in the task's own scene (the true object, as the simulator
-    builds it) and measure the final pose against the task's goal there. The report's
-    ``start_pose`` and ``goal_pose`` are the cloud's; its ``cloud`` entry says what the
-    plan was made from."""
-    from .registry import get_registry
-
-    registry = registry or get_registry()
-    planning = open_cloud_session(task, cloud, registry, seed)
+    arguments; ``cloud`` and ``cloud_frame`` as for :func:`as_cloud_object`): plan in the
+    planning scene (the cloud's hull as the object, the user's cloud as the observation);
+    with ``execute``, run the plan in the task's own scene (the true object, as the
+    simulator builds it) and measure the final pose against the task's goal there. The
+    report's ``start_pose`` and ``goal_pose`` are the cloud's; its ``cloud`` entry says
+    what the plan was made from. ``rpo.run(task, cloud=...)`` does the same."""
+    obj = as_cloud_object(task, cloud, cloud_frame)
+    session = open_cloud_session(task, obj, registry, seed)
     try:
-        report = RunReport(task=task.name, seed=planning.seed, plan=None, observation=None)
-        report.images["before"] = planning.backend.render()
-        report.start_pose, report.goal_pose = cloud.pose.copy(), planning.goals[0]
-        report.cloud = cloud.summary()
-        plan_result, obs, _ = planning.plan(progress)
-        report.plan, report.observation = plan_result, obs
-        T_des, T_des_equivalent = planning.T_des, planning.T_des_equivalent
-    finally:
-        planning.close()
-    if not (plan_result.found and execute):
-        return report
-    session = open_session(task, registry, seed)
-    try:
-        report.images["before"] = session.backend.render()
-        true_start = session.backend.object_pose()
-        cm, deg = min((pose_error(cloud.pose, true_start @ S) for S in shape_symmetries(task.object.shape)),
-                      key=lambda e: (e[1], e[0]))
-        report.cloud["pose_vs_true_object"] = {"cm": round(cm, 3), "deg": round(deg, 3)}
-        session.T_des, session.T_des_equivalent = T_des, T_des_equivalent
-        report.executed = session.execute(plan_result, on_step, progress)
-        report.replans = session.replans
-        measure_execution(report, task, session.backend.object_pose(), task.goal_poses(task.start_pose()))
+        report = plan_run(session, progress)
+        report.cloud = obj.summary()
+        if not (execute and report.plan.found):
+            return report
+        session = session.execution_session(report)
+        return execute_run(session, report, on_step, progress)
     finally:
         session.close()
-    return report
 
 
 # ------------------------------------------------------------------ clouds to plan from

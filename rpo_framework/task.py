@@ -25,7 +25,7 @@ import copy
 import functools
 import stat
 from pathlib import Path
-from typing import Annotated, Any, Iterable, Literal, Union
+from typing import Annotated, Any, Iterable, Literal, Mapping, Union
 
 import numpy as np
 import yaml
@@ -550,6 +550,19 @@ class PerceptionSettings(_Model):
     noise: NoiseSettings = Field(default_factory=NoiseSettings)
 
 
+def _or_a_name(what: str, inside: tuple[str, ...] = ()):
+    """JSON Schema of a list whose items may also be given as a bare name (the loader's
+    shorthand ``- pull_right`` for ``- {skill: pull_right}``), for editors (``rpo schema``)."""
+
+    def extra(schema: dict[str, Any]) -> None:
+        node = schema
+        for key in inside:
+            node = node[key]
+        node["items"] = {"anyOf": [{"type": "string", "description": f"a {what} name"}, node["items"]]}
+
+    return extra
+
+
 class Task(_Model):
     name: str
     description: str = ""
@@ -559,9 +572,11 @@ class Task(_Model):
     surfaces: list[Surface] = Field(default_factory=lambda: [Surface(name="table", kind="table")])
     object: ObjectSpec
     goal: GoalSpec
-    skeleton: list[SkeletonStep] = Field(min_length=1, max_length=MAX_SKELETON_STEPS)
+    skeleton: list[SkeletonStep] = Field(min_length=1, max_length=MAX_SKELETON_STEPS,
+                                         json_schema_extra=_or_a_name("skill"))
     samplers: SamplerChoice = Field(default_factory=SamplerChoice)
-    preconditions: dict[str, list[PreconditionChoice]] = Field(default_factory=dict)
+    preconditions: dict[str, list[PreconditionChoice]] = Field(
+        default_factory=dict, json_schema_extra=_or_a_name("precondition", inside=("additionalProperties",)))
     skill_settings: dict[str, dict[str, Any]] = Field(default_factory=dict)
     planner: PlannerSettings = Field(default_factory=PlannerSettings)
     execution: ExecutionSettings = Field(default_factory=ExecutionSettings)
@@ -827,23 +842,31 @@ def _yaml_problem(exc: yaml.YAMLError) -> str:
     return problem if len(problem) <= 200 else problem[:197] + "..."
 
 
-def apply_overrides(raw: dict, overrides: Iterable[str]) -> dict:
-    """Apply ``dotted.key=value`` overrides (values parsed as YAML) to a raw task dict."""
+def apply_overrides(raw: dict, overrides: Iterable[str] | Mapping[str, Any]) -> dict:
+    """Apply overrides to a raw task dict: ``dotted.key=value`` strings (values parsed as
+    YAML, as ``--set`` gives them) or a mapping of dotted keys to values (used as they are).
+    List items are addressed by index (``skeleton.0``). Every bad override is reported in
+    one :class:`RpoError`."""
     data = copy.deepcopy(raw)
     problems = []
-    for item in overrides or ():
-        if "=" not in item:
-            problems.append(f"--set {item!r}: expected dotted.key=value")
-            continue
-        key, _, text = item.partition("=")
-        try:
-            value = safe_load_yaml(text) if text.strip() else ""
-        except yaml.YAMLError as exc:
-            problems.append(f"--set {key}: value is not valid YAML ({_yaml_problem(exc)})")
-            continue
+    label = "override" if isinstance(overrides, Mapping) else "--set"
+    items = overrides.items() if isinstance(overrides, Mapping) else (overrides or ())
+    for item in items:
+        if label == "override":
+            key, value = str(item[0]), copy.deepcopy(item[1])
+        else:
+            if "=" not in item:
+                problems.append(f"--set {item!r}: expected dotted.key=value")
+                continue
+            key, _, text = item.partition("=")
+            try:
+                value = safe_load_yaml(text) if text.strip() else ""
+            except yaml.YAMLError as exc:
+                problems.append(f"--set {key}: value is not valid YAML ({_yaml_problem(exc)})")
+                continue
         found = _non_finite(value, key.strip())
         if found:
-            problems.append(f"--set {found}")
+            problems.append(f"{label} {found}")
             continue
         parts = key.strip().split(".")
         node: Any = data
@@ -861,13 +884,13 @@ def apply_overrides(raw: dict, overrides: Iterable[str]) -> dict:
             else:
                 node[last] = value
         except (KeyError, IndexError, ValueError, TypeError):
-            problems.append(f"--set {key}: no such place in the task")
+            problems.append(f"{label} {key}: no such place in the task")
     if problems:
-        raise RpoError("invalid --set override", problems)
+        raise RpoError(f"invalid {label} override", problems)
     return data
 
 
-def parse_task(raw: Any, overrides: Iterable[str] = (), source: str = "task") -> Task:
+def parse_task(raw: Any, overrides: Iterable[str] | Mapping[str, Any] = (), source: str = "task") -> Task:
     """Validate a raw task mapping (after ``--set`` overrides) into a :class:`Task`."""
     if not isinstance(raw, dict):
         raise RpoError(f"{source}: invalid task", ["(top level): expected a mapping of keys to values"])
@@ -878,7 +901,7 @@ def parse_task(raw: Any, overrides: Iterable[str] = (), source: str = "task") ->
         raise RpoError(f"{source}: invalid task", _messages(err)) from None
 
 
-def load_task(path: str | Path, overrides: Iterable[str] = (), registry: Any = None) -> Task:
+def load_task(path: str | Path, overrides: Iterable[str] | Mapping[str, Any] = (), registry: Any = None) -> Task:
     """Read, validate and (given a registry) check plugin names of a YAML task file.
 
     Mesh paths are resolved relative to the task file.
@@ -904,6 +927,17 @@ def load_task(path: str | Path, overrides: Iterable[str] = (), registry: Any = N
     if problems:
         raise RpoError(f"{path}: invalid task", problems)
     return task
+
+
+def task_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a task file, from the pydantic model: what
+    ``rpo schema`` prints, for editors' YAML extensions. It checks the structure (keys,
+    types, enumerations, numeric bounds); what needs the file's context (plugin names,
+    surface references, poses on their surfaces) only ``rpo validate`` checks."""
+    schema = Task.model_json_schema()
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rpo task",
+            "description": "An rpo task file (docs/tasks.md); check one fully with `rpo validate TASK`.",
+            **{k: v for k, v in schema.items() if k not in ("title", "description")}}
 
 
 def check_poses(task: Task) -> list[str]:

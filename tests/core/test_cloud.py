@@ -388,3 +388,37 @@ def test_fuzzed_cloud_files_are_read_or_refused_in_one_message(tmp_path, task, s
             assert str(exc) and "\n" not in str(exc)
             outcomes["refused"] += 1
     assert outcomes["refused"] > 0
+
+
+# ------------------------------------------------------------------------ Python API
+
+
+def test_the_api_plans_for_an_array_of_points(task):
+    import rpo
+
+    t = load_task(TASK, ["planner.timeout_s=0.001"])
+    F = from_pose7([0.1, -0.2, 0.3, 0, 0, np.sqrt(0.5), np.sqrt(0.5)])
+    P = box_cloud(t)
+    in_camera = transform_points(invert(F), P)
+    with rpo.plan(t, cloud=in_camera, cloud_frame=F) as planned:
+        assert planned.report.cloud["file"] == "(array)" and planned.report.cloud["frame"] is not None
+        np.testing.assert_array_equal(planned.report.observation.object_points,
+                                      voxel_downsample(transform_points(F, in_camera), OBJECT_VOXEL))
+        assert not planned.found
+        report = rpo.execute(planned)  # no plan: nothing runs, the planning scene is released
+    assert planned.closed and not report.executed and not report.success
+
+
+@pytest.mark.parametrize("kwargs,expected", [
+    ({"cloud_frame": "0 0 0 0 0 0 1"}, "cloud_frame needs a cloud"),
+    ({"cloud": object()}, "expected the path of a point-cloud file, an (N, 3) array"),
+    ({"cloud": np.zeros((10, 2))}, "expected an array of shape (N, 3)"),
+    ({"cloud": np.full((200, 3), np.nan)}, "200 of 200 points have NaN"),
+    ({"cloud": "no/such.ply"}, "cloud file not found"),
+])
+def test_the_api_refuses_bad_clouds(kwargs, expected):
+    import rpo
+
+    with pytest.raises(rpo.RpoError) as exc:
+        rpo.plan(TASK, **kwargs)
+    assert expected in str(exc.value)
