@@ -279,4 +279,3 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
         return execute_run(session, report, on_step, progress) if execute else report
     finally:
         session.close()
-
