@@ -128,7 +128,7 @@ def _as_task(task: TaskLike, reg: Registry, gui: bool) -> Task:
 
 
 def plan(task: TaskLike, seed: int | None = None, *, gui: bool = False, registry: Registry | None = None,
-         progress: ProgressFn | None = None) -> PlannedRun:
+         progress: ProgressFn | None = None, cloud: Any = None, cloud_frame: Any = None) -> PlannedRun:
     """Build the task's scene, observe it and plan (the paper's Algorithm 1), as ``rpo
     plan`` does.
 
@@ -137,13 +137,29 @@ def plan(task: TaskLike, seed: int | None = None, *, gui: bool = False, registry
     once, with an :class:`RpoError`, where no display is found). ``progress`` is called
     with ``{"pass", "step", "samples", "buffers", "elapsed_s"}`` while planning. Returns a
     :class:`PlannedRun` whose simulator stays open for :func:`execute`.
+
+    ``cloud`` (``rpo plan --cloud``, see ``docs/clouds.md``): plan for the object seen in
+    this point cloud instead of the simulated one: the path of a ``.ply`` / ``.pcd`` /
+    ``.npy`` file or an (N, 3) array of points, in metres, in the world frame or in the
+    frame that ``cloud_frame`` maps to it (16 or 7 numbers, or a file, as
+    ``--cloud-frame``). A bad cloud is an :class:`RpoError` before any scene is built.
+    :func:`execute` then runs the plan in the task's own scene, with its true object.
     """
     check_seed(seed)
     reg = registry or get_registry()
     task = _as_task(task, reg, gui)
-    session = open_session(task, reg, seed)
+    if cloud is None:
+        if cloud_frame is not None:
+            raise RpoError("cloud_frame needs a cloud")
+        session = open_session(task, reg, seed)
+    else:
+        from .cloud import as_cloud_object, open_cloud_session
+
+        session = open_cloud_session(task, as_cloud_object(task, cloud, cloud_frame), reg, seed)
     try:
         report = plan_run(session, progress)
+        if cloud is not None:
+            report.cloud = session.cloud.summary()
     except BaseException:
         session.close()
         raise
@@ -167,6 +183,8 @@ def execute(planned: PlannedRun, *, out_dir: str | os.PathLike[str] | None = Non
     if session is None:
         raise RpoError(f"execute: this plan of {planned.task.name!r} was already executed or closed; plan again")
     try:
+        if planned.found and hasattr(session, "execution_session"):  # planned for a cloud: the true object's scene
+            session = planned._session = session.execution_session(planned.report)
         report = execute_run(session, planned.report, on_step, progress)
     finally:
         planned.close()
@@ -180,17 +198,19 @@ _execute = execute  # run() has an argument of that name
 
 def run(task: TaskLike, seed: int | None = None, *, out_dir: str | os.PathLike[str] | None = None,
         execute: bool = True, gui: bool = False, registry: Registry | None = None,
-        progress: ProgressFn | None = None, on_step: StepFn | None = None) -> RunReport:
+        progress: ProgressFn | None = None, on_step: StepFn | None = None, cloud: Any = None,
+        cloud_frame: Any = None) -> RunReport:
     """Plan and execute a task, as ``rpo run`` does (``execute=False``: plan only, as
     ``rpo plan``), and return the :class:`RunReport` (``success``, ``pose_error_cm`` /
     ``_deg``, ``plan``, ``executed``, ``as_dict()``).
 
-    Arguments as in :func:`plan` and :func:`execute`. With ``out_dir``, ``plan.json``,
+    Arguments as in :func:`plan` (``cloud``, ``cloud_frame``: plan for a user's cloud) and
+    :func:`execute`. With ``out_dir``, ``plan.json``,
     ``stats.json`` and the pictures are written there (the CLI passes
     ``runs/<task>-<time>/`` unless ``--out`` is given); without it nothing is written.
     """
     check_out_dir(out_dir)
-    planned = plan(task, seed, gui=gui, registry=registry, progress=progress)
+    planned = plan(task, seed, gui=gui, registry=registry, progress=progress, cloud=cloud, cloud_frame=cloud_frame)
     if execute:
         return _execute(planned, out_dir=out_dir, on_step=on_step, progress=progress)
     planned.close()

@@ -29,6 +29,10 @@ out = Console()
 err = Console(stderr=True)
 
 SetOpt = typer.Option(None, "--set", help="Override a task value: dotted.key=value (repeatable).")
+CloudOpt = typer.Option(None, "--cloud", help="Plan for the object seen in this segmented point cloud (.ply, .pcd or "
+                        ".npy; metres, world frame) instead of the simulated one (docs/clouds.md).")
+CloudFrameOpt = typer.Option(None, "--cloud-frame", help="Transform from the cloud's frame to the world: 16 numbers "
+                             "(4x4, row by row), 7 (x y z qx qy qz qw) or a .npy/.txt file of them.")
 
 
 def _version(value: bool) -> None:
@@ -102,29 +106,31 @@ def _stdout_to_stderr():
 
 
 def _plan_or_run(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, as_json: bool,
-                 execute: bool, gui: bool = False) -> None:
+                 execute: bool, gui: bool = False, cloud: tuple[Path | None, str | None] = (None, None)) -> None:
     from .report import print_report
 
     if as_json:
         with _stdout_to_stderr():
-            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui)
+            report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui, cloud=cloud)
         data = report.as_dict()
         data["out"] = str(out_dir)
         typer.echo(json.dumps(data, indent=2))
     else:
-        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui, console=out)
+        report, out_dir = _plan_or_run_quiet(task, set_, seed, out_dir, execute, gui, console=out, cloud=cloud)
         print_report(report, out, executed=execute, out_dir=out_dir)
     ok = report.success if execute else bool(report.plan and report.plan.found)
     raise typer.Exit(0 if ok else 1)
 
 
 def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out_dir: Path | None, execute: bool,
-                       gui: bool = False, console: Console = err):
+                       gui: bool = False, console: Console = err, cloud: tuple[Path | None, str | None] = (None, None)):
     """``rpo.run`` with a live status line; the files go to ``--out`` or ``runs/<task>-<time>/``."""
     from . import api
 
     api.check_seed(seed, "--seed")
     api.check_out_dir(out_dir)
+    if cloud[0] is None and cloud[1] is not None:
+        raise RpoError("--cloud-frame needs --cloud FILE")
     t = api.load_task(task, set_ or [])
     out_dir = out_dir or Path("runs") / f"{t.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     with console.status(f"[bold]{t.name}[/]: building the scene…") as status:
@@ -135,7 +141,8 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
         def on_step(o) -> None:
             status.update(f"[bold]{t.name}[/]: executed step {o.step + 1} ({o.skill})")
 
-        report = api.run(t, seed, execute=execute, gui=gui, progress=progress, on_step=on_step)
+        report = api.run(t, seed, execute=execute, gui=gui, progress=progress, on_step=on_step, cloud=cloud[0],
+                         cloud_frame=cloud[1])
     api.write_outputs(report, out_dir)
     return report, out_dir
 
@@ -143,9 +150,10 @@ def _plan_or_run_quiet(task: Path, set_: list[str] | None, seed: int | None, out
 @app.command()
 def plan(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
          set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder."),
-         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+         cloud: Optional[Path] = CloudOpt, cloud_frame: Optional[str] = CloudFrameOpt) -> None:
     """Build the scene, observe and plan; do not execute."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=False)
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=False, cloud=(cloud, cloud_frame))
 
 
 @app.command()
@@ -153,9 +161,10 @@ def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional
         set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/<task>-<time>/)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
         gui: bool = typer.Option(False, "--gui", help="Watch it in the backend's viewer: execution in real time, each "
-                                 "step's planned clouds and palm contacts drawn (needs a display; exit 2 at once without).")) -> None:
+                                 "step's planned clouds and palm contacts drawn (needs a display; exit 2 at once without)."),
+        cloud: Optional[Path] = CloudOpt, cloud_frame: Optional[str] = CloudFrameOpt) -> None:
     """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, gui=gui)
+    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, gui=gui, cloud=(cloud, cloud_frame))
 
 
 @app.command()

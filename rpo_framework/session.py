@@ -47,6 +47,8 @@ class RunReport:
     success: bool = False
     images: dict[str, np.ndarray] = field(default_factory=dict)
     replans: list[dict] = field(default_factory=list)
+    # what the plan was made from when it was a user's cloud (rpo_framework.cloud), else None
+    cloud: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         stats = self.plan.stats.as_dict() if self.plan else {}
@@ -66,6 +68,7 @@ class RunReport:
                           "reason": o.result.reason} for o in self.executed],
             "replans": self.replans,
             "stats": stats,
+            "cloud": self.cloud,
         }
 
 
@@ -98,7 +101,7 @@ class Session:
     def plan(self, progress: Callable[[dict], None] | None = None) -> tuple[Plan, Observation, np.ndarray]:
         obs, root = self.observe_root()
         start = self.backend.object_pose()
-        goals = [G @ invert(start) for G in self.task.goal_poses(self.task.start_pose())]
+        goals = [G @ invert(start) for G in self.goal_poses()]
         T_des = goals[0]
         self.T_des, self.T_des_equivalent = T_des, goals[1:]
         p = self.task.planner
@@ -106,6 +109,10 @@ class Session:
                              rng=np.random.default_rng(self.seed), surfaces={s.name: s for s in self.task.surfaces},
                              surface_points=obs.surface_points, progress=progress, goal_alternatives=goals[1:])
         return result, obs, T_des
+
+    def goal_poses(self) -> list[np.ndarray]:
+        """The goal pose the planner aims at, then its symmetric equivalents (world frame)."""
+        return self.task.goal_poses(self.task.start_pose())
 
     def execute(self, plan: Plan, on_step: Callable[[StepOutcome], None] | None = None,
                 progress: Callable[[dict], None] | None = None) -> list[StepOutcome]:
@@ -234,7 +241,7 @@ def plan_run(session: Session, progress: Callable[[dict], None] | None = None) -
     report = RunReport(task=task.name, seed=session.seed, plan=None, observation=None)
     report.images["before"] = session.backend.render()
     report.start_pose = session.backend.object_pose()
-    report.goal_pose = task.goal_poses(task.start_pose())[0]  # the nominal goal
+    report.goal_pose = session.goal_poses()[0]  # the nominal goal
     plan_result, obs, _ = session.plan(progress)
     report.plan, report.observation = plan_result, obs
     return report
