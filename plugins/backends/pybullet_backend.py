@@ -251,9 +251,14 @@ class _World:
             pb.changeDynamics(self.robot, self.link_index[links["gel"][arm]],
                               lateralFriction=cfg["gel_lateral_friction"], physicsClientId=c)
 
-        if not kinematic:  # an (invisible: rendering it costs a third of observe()) floor
-            floor = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)  # catches what falls
-            groups["floor"] = [(pb.createMultiBody(0.0, floor, -1, [0, 0, 0], physicsClientId=c), -1)]
+        if not kinematic:  # an invisible floor that catches what falls
+            floor = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+            body = pb.createMultiBody(0.0, floor, -1, [0, 0, 0], physicsClientId=c)
+            # The TinyRenderer draws a body without a visual shape by its collision shape (a
+            # checkered plane to the horizon): transparent, it is skipped, which halves the
+            # cost of a picture (observe() and the video frames; the clouds are the same).
+            pb.changeVisualShape(body, -1, rgbaColor=[1.0, 1.0, 1.0, 0.0], physicsClientId=c)
+            groups["floor"] = [(body, -1)]
 
         # ---------------------------------------------------------------- object
         self.object, self.object_com = self._add_object(task, object_file)
