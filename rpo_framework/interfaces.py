@@ -18,7 +18,7 @@ from __future__ import annotations
 import abc
 import enum
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal, Sequence
+from typing import Any, Callable, ClassVar, Literal, Sequence
 
 import numpy as np
 
@@ -254,6 +254,12 @@ class Backend(abc.ABC):
 
     name: ClassVar[str]
 
+    #: Set while an execution is recorded (the run's video, :mod:`rpo_framework.recording`);
+    #: a backend that supports it calls ``physics_listener(dt)`` after every physics step
+    #: of :meth:`execute` and :meth:`step` (``dt``: the step length, seconds). A backend
+    #: that never calls it still gets recorded, with one video frame per call.
+    physics_listener: Callable[[float], None] | None = None
+
     @abc.abstractmethod
     def build_scene(self, task: Any) -> None:
         """Create the robot, surfaces and object of ``task`` (an :class:`rpo_framework.task.Task`)."""
@@ -309,6 +315,12 @@ class Backend(abc.ABC):
     def render(self, width: int = 640, height: int = 480) -> np.ndarray | None:
         """An RGB picture of the scene (H, W, 3) uint8, or ``None`` if the backend cannot."""
         return None
+
+    def video_frame(self, width: int, height: int) -> np.ndarray | None:
+        """A frame of the run's video (H, W, 3) uint8 from the overview camera, or ``None``
+        when the backend cannot film (then ``no_video_reason`` may say why). Called many
+        times a second of simulated time: :meth:`render` unless that is too slow."""
+        return self.render(width, height)
 
     def close(self) -> None:
         """Release the simulator."""

@@ -653,8 +653,11 @@ class PybulletBackend(SceneBackend):
     def step(self, seconds: float) -> None:
         """Simulate ``seconds`` holding the current joint targets."""
         w = self._require()
+        listen = self.physics_listener
         for _ in range(int(round(max(0.0, seconds) / self.time_step))):
             pb.stepSimulation(physicsClientId=w.cid)
+            if listen is not None:
+                listen(self.time_step)
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         """Track ``trajectory`` under position control at the physics rate.
@@ -672,9 +675,12 @@ class PybulletBackend(SceneBackend):
         targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
         n = len(targets)
         c = w.cid
+        listen, h = self.physics_listener, self.time_step
         for k in range(n):
             self._command(targets[k], vel[k])
             pb.stepSimulation(physicsClientId=c)
+            if listen is not None:
+                listen(h)
         self._targets = q[-1].copy()
         self._command(self._targets)
         err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
@@ -683,6 +689,8 @@ class PybulletBackend(SceneBackend):
             if err < SETTLE_TOL:
                 break
             pb.stepSimulation(physicsClientId=c)
+            if listen is not None:
+                listen(h)
             err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
         after = self.object_pose()
         ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))

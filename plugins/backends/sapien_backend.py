@@ -748,8 +748,11 @@ class SapienBackend(SceneBackend):
     def step(self, seconds: float) -> None:
         """Simulate ``seconds`` holding the current joint targets."""
         w = self._require()
+        listen = self.physics_listener
         for _ in range(int(round(max(0.0, seconds) / self.time_step))):
             w.scene.step()
+            if listen is not None:
+                listen(self.time_step)
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         """Track ``trajectory`` with the joint position drives at the physics rate.
@@ -766,9 +769,12 @@ class SapienBackend(SceneBackend):
         targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
         n = len(targets)
         step = w.scene.step
+        listen, h = self.physics_listener, self.time_step
         for k in range(n):
             self._command(targets[k], vel[k])
             step()
+            if listen is not None:
+                listen(h)
         self._targets = q[-1].copy()
         self._command(self._targets)
         err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
@@ -777,6 +783,8 @@ class SapienBackend(SceneBackend):
             if err < SETTLE_TOL:
                 break
             step()
+            if listen is not None:
+                listen(h)
             err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
         after = self.object_pose()
         ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))
@@ -959,6 +967,17 @@ class SapienBackend(SceneBackend):
         shade = 0.35 + 0.65 * np.clip(np.abs(normals[hit] @ _LIGHT), 0.0, 1.0)
         img[hit] = colors * shade[:, None]
         return (np.clip(img, 0, 1) * 255).astype(np.uint8).reshape(height, width, 3)
+
+    def video_frame(self, width: int, height: int) -> np.ndarray | None:
+        """A frame of the run's video: SAPIEN's renderer; ``None`` without a render device
+        (a ray-cast picture takes 0.1-0.7 s, far too slow to film; see ``no_video_reason``)."""
+        self._require()
+        return self.render(width, height) if self.use_renderer else None
+
+    @property
+    def no_video_reason(self) -> str:
+        return "" if self.use_renderer else ("SAPIEN finds no render device here and ray casting a picture takes "
+                                             "0.1-0.7 s, too slow to film")
 
     # ------------------------------------------------------------------ teardown
 
