@@ -426,7 +426,8 @@ class PalmSkill(Skill):
                                start_segment=1, goal_index=(goal_seg, segments[goal_seg].n_waypoints - 1),
                                object_pose=np.asarray(object_pose, float), cloud_points=cloud.points_ds,
                                T_o=T_o, T_pc=contacts, target_surface=params.target_surface,
-                               info={"center": center})
+                               # the palms touch the object from the press to the release
+                               info={"center": center, "touching": tuple(sg.label for sg in segments[1:-1])})
 
     # ------------------------------------------------------------------ FeasibleMotion
 
@@ -460,7 +461,10 @@ class PalmSkill(Skill):
             motion = feas.motion
         robot = backend.robot
         T_before = backend.object_pose()
-        info: dict[str, Any] = {"phases": {}}
+        touching = set(motion.info.get("touching", ()))
+        info: dict[str, Any] = {"phases": {}, "segments": [
+            {"label": sg.label, "in_contact": bool(sg.in_contact), "touching": sg.label in touching}
+            for sg in motion.segments]}
 
         # transit to the pre-contact configuration (arms the skill does not use go home)
         reason = self._transit(backend, motion.first_configuration(), info, "transit")
