@@ -150,9 +150,10 @@ def plan(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optiona
 @app.command()
 def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional[int] = typer.Option(None, help="Planner seed."),
         set_: Optional[List[str]] = SetOpt, out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/<task>-<time>/)."),
-        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
+        no_video: bool = typer.Option(False, "--no-video", help="Do not film the execution (same as --set execution.video=false).")) -> None:
     """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True)
+    _plan_or_run(task, [*(set_ or []), "execution.video=false"] if no_video else set_, seed, out_dir, as_json, execute=True)
 
 
 @app.command()

@@ -1,8 +1,10 @@
-"""Reporting a run: the terminal summary, ``plan.json``, ``stats.json`` and pictures."""
+"""Reporting a run: the terminal summary, ``plan.json``, ``stats.json``, ``task.yaml``,
+pictures and the video ``execution.mp4`` (``.gif``)."""
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -52,12 +54,16 @@ def print_report(report: RunReport, console: Console, executed: bool, out_dir: P
         if report.pose_error_cm is not None:
             console.print(f"final pose error to the goal: {report.pose_error_cm:.2f} cm / {report.pose_error_deg:.1f}°")
         console.print("[bold green]SUCCESS[/]" if report.success else "[bold red]FAILURE[/]")
+    rec = report.recording
+    if executed and rec is not None and rec.video is not None:
+        console.print(video_summary(rec.video, report.wall_s))
     if out_dir is not None:
         console.print(f"outputs in {out_dir}/")
 
 
 def write_outputs(report: RunReport, out_dir: Path) -> None:
-    """plan.json, stats.json and PNGs (scene before, after each step, planned clouds)."""
+    """plan.json (with the executed joint trajectories), stats.json, task.yaml, PNGs (scene
+    before, after each step, planned clouds) and the execution's video."""
     out_dir.mkdir(parents=True, exist_ok=True)
     plan = report.plan
     plan_data: dict[str, Any] = {
@@ -66,8 +72,20 @@ def write_outputs(report: RunReport, out_dir: Path) -> None:
         "goal_pose": to_pose7(report.goal_pose).tolist() if report.goal_pose is not None else None,
         "steps": [step_dict(s) for s in (plan.steps if plan else [])],
     }
-    (out_dir / "plan.json").write_text(json.dumps(plan_data, indent=2))
+    rec = report.recording
+    if rec is not None and rec.video is not None:
+        _move_video(rec.video, out_dir)
+    text = json.dumps(plan_data, indent=2)
+    if rec is not None:  # the executed joint trajectories (docs/run-outputs.md)
+        text = text[:text.rindex("}")].rstrip() + ',\n  "execution": ' + _execution_json(rec.as_dict()) + "\n}"
+    (out_dir / "plan.json").write_text(text + "\n")
     (out_dir / "stats.json").write_text(json.dumps(report.as_dict(), indent=2))
+    if report.task_spec is not None:
+        import yaml
+
+        (out_dir / "task.yaml").write_text(
+            f"# the task of this run, as validated (overrides applied); rpo replay {out_dir} reads it\n"
+            + yaml.safe_dump(report.task_spec.model_dump(mode="json"), sort_keys=False))
     _save_png(report.images.get("before"), out_dir / "scene_0_before.png")
     for o in report.executed:
         _save_png(o.image, out_dir / f"scene_{o.step + 1}_after_{o.skill}.png")
@@ -75,6 +93,48 @@ def write_outputs(report: RunReport, out_dir: Path) -> None:
         surf = report.observation.surface_points if report.observation else {}
         for i, s in enumerate(plan.steps):
             save_plan_picture(s, surf, out_dir / f"plan_{i + 1}_{s.skill}.png", title=f"step {i + 1}: {s.skill}")
+
+
+def _execution_json(ex: dict[str, Any]) -> str:
+    """The ``execution`` block of plan.json as JSON text with one simulator call a line
+    (their joint arrays would otherwise take a line per number)."""
+    def one(v: Any) -> str:
+        return json.dumps(v, separators=(", ", ": "))
+
+    steps = []
+    for st in ex["steps"]:
+        head = ",\n".join(f"      {one(k)}: {one(v)}" for k, v in st.items() if k != "calls")
+        calls = ",\n".join(f"        {json.dumps(c, separators=(',', ':'))}" for c in st["calls"])
+        steps.append(f"    {{\n{head},\n      \"calls\": [\n{calls}\n      ]\n    }}")
+    fields = ",\n".join(f"    {one(k)}: {one(v)}" for k, v in ex.items() if k != "steps")
+    return "{\n" + fields + ',\n    "steps": [\n' + ",\n".join(steps) + "\n    ]\n  }"
+
+
+def _move_video(info: Any, out_dir: Path) -> None:
+    """Move the recorded video from its temporary folder into ``out_dir`` as
+    ``execution.mp4`` / ``.gif`` (copy it when it is already in another run's folder)."""
+    src = Path(info.path) if info.path is not None else None
+    if src is None or not src.is_file():
+        return
+    target = out_dir / f"execution{src.suffix}"
+    if src.resolve() != target.resolve():
+        if info.cleanup is not None and info.cleanup.alive:
+            shutil.move(str(src), target)
+            info.cleanup()  # the temporary folder
+        else:
+            shutil.copy2(src, target)
+    info.path = target
+
+
+def video_summary(info: Any, run_wall_s: float | None = None) -> str:
+    """One line about the video for the terminal."""
+    if info is None:
+        return ""
+    if info.path is None:
+        return info.reason or "no video"
+    share = f", {100 * info.total_s / run_wall_s:.0f} % of the run's {run_wall_s:.0f} s" if run_wall_s else ""
+    return (f"video: {info.path.name} ({info.frames} frames, {info.width}x{info.height} at {info.fps:g} fps, "
+            f"x{info.speed:g}; filming took {info.total_s:.1f} s{share})")
 
 
 def _save_png(img: np.ndarray | None, path: Path) -> None:

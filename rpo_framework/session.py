@@ -8,6 +8,7 @@ runs the plan in physics and measures the result against the goal.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -16,6 +17,7 @@ import numpy as np
 from .geometry import geodesic_angle, icp, invert, make_transform, pose_error, to_pose7
 from .interfaces import Backend, CloudState, ExecutionResult, Observation
 from .planner import Plan, StepSpec, plan as run_planner
+from .recording import ExecutionRecorder
 from .registry import Registry, get_registry
 from .task import Task
 
@@ -44,6 +46,12 @@ class RunReport:
     success: bool = False
     images: dict[str, np.ndarray] = field(default_factory=dict)
     replans: list[dict] = field(default_factory=list)
+    #: the validated task that ran (written to the run's folder as task.yaml, for replay)
+    task_spec: Task | None = None
+    #: what the execution did to the simulator, and the video (rpo_framework.recording)
+    recording: Any = None
+    #: seconds from building the scene to the end of the execution
+    wall_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         stats = self.plan.stats.as_dict() if self.plan else {}
@@ -63,7 +71,18 @@ class RunReport:
                           "reason": o.result.reason} for o in self.executed],
             "replans": self.replans,
             "stats": stats,
+            "wall_s": _round(self.wall_s, 2),
+            "video": self._video_dict(),
         }
+
+    def _video_dict(self) -> dict[str, Any] | None:
+        info = getattr(self.recording, "video", None)
+        if info is None:
+            return None
+        d = info.as_dict()
+        if self.wall_s:
+            d["share_of_run"] = round(info.total_s / self.wall_s, 4)
+        return d
 
 
 def _round(v: float | None, n: int = 3) -> float | None:
@@ -105,7 +124,7 @@ class Session:
         return result, obs, T_des
 
     def execute(self, plan: Plan, on_step: Callable[[StepOutcome], None] | None = None,
-                progress: Callable[[dict], None] | None = None) -> list[StepOutcome]:
+                progress: Callable[[dict], None] | None = None, recorder: Any = None) -> list[StepOutcome]:
         """Run the plan's steps in physics. Open loop by default; with
         ``execution.replan`` the object is observed before every later step and, when it
         is off the planned cloud by more than ``replan_cm`` / ``replan_deg`` (registered
@@ -113,7 +132,9 @@ class Session:
         plan is found within ``replan_timeout_s`` the old one goes on. A step that misses
         its subgoal (``ExecutionResult.ok`` false) ends the execution, unless replanning is on
         and allowed again: the next step then plans anew from where the object is, and
-        the execution ends only when that finds no plan."""
+        the execution ends only when that finds no plan. With a ``recorder``
+        (:class:`~rpo_framework.recording.ExecutionRecorder`) every step's skill runs on
+        the recorder's backend, which logs its trajectories (and films them)."""
         outcomes: list[StepOutcome] = []
         ex = self.task.execution
         steps, offset, replans = list(plan.steps), 0, 0
@@ -146,7 +167,10 @@ class Session:
                     elif missed:  # the last step missed and nothing reaches the goal from here
                         break
             spec = self.steps[offset + i]
-            res = spec.skill.execute(step.params, step.cloud_before, self.backend, step.feasibility)
+            backend = self.backend if recorder is None else recorder.begin_step(offset + i, spec.skill, len(self.steps))
+            res = spec.skill.execute(step.params, step.cloud_before, backend, step.feasibility)
+            if recorder is not None:
+                recorder.end_step(res)
             out = StepOutcome(step=offset + i, skill=step.skill, result=res, image=self.backend.render())
             outcomes.append(out)
             if on_step:
@@ -202,11 +226,16 @@ def open_session(task: Task, registry: Registry | None = None, seed: int | None 
 
 def run_task(task: Task, registry: Registry | None = None, seed: int | None = None, execute: bool = True,
              progress: Callable[[dict], None] | None = None,
-             on_step: Callable[[StepOutcome], None] | None = None) -> RunReport:
-    """Plan (and execute) a task; the report says whether the object reached the goal."""
+             on_step: Callable[[StepOutcome], None] | None = None, video: bool | None = None) -> RunReport:
+    """Plan (and execute) a task; the report says whether the object reached the goal.
+
+    An execution is recorded (``report.recording``: the joint trajectories and, with
+    ``video`` — by default the task's ``execution.video.enabled`` — a video file that
+    :func:`~rpo_framework.report.write_outputs` moves into the run's folder)."""
+    t0 = time.perf_counter()
     session = open_session(task, registry, seed)
     try:
-        report = RunReport(task=task.name, seed=session.seed, plan=None, observation=None)
+        report = RunReport(task=task.name, seed=session.seed, plan=None, observation=None, task_spec=task)
         report.images["before"] = session.backend.render()
         report.start_pose = session.backend.object_pose()
         goals = task.goal_poses(task.start_pose())  # the nominal goal first, then its symmetric equivalents
@@ -214,7 +243,12 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
         plan_result, obs, _ = session.plan(progress)
         report.plan, report.observation = plan_result, obs
         if plan_result.found and execute:
-            report.executed = session.execute(plan_result, on_step, progress)
+            film = task.execution.video.enabled if video is None else bool(video)
+            recorder = ExecutionRecorder(session.backend, task.execution.video if film else None)
+            try:
+                report.executed = session.execute(plan_result, on_step, progress, recorder=recorder)
+            finally:
+                report.recording = recorder.close()
             report.replans = session.replans
             report.final_pose = session.backend.object_pose()
             cm, deg = min((pose_error(report.final_pose, G) for G in goals), key=lambda e: (e[1], e[0]))
@@ -225,6 +259,7 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
             last = report.executed[-1] if report.executed else None
             report.success = (last is not None and last.step == len(plan_result.steps) - 1
                               and cm <= ex.success_cm and deg <= ex.success_deg)
+        report.wall_s = time.perf_counter() - t0
         return report
     finally:
         session.close()

@@ -519,6 +519,20 @@ class PlannerSettings(_Model):
     seed: int = Field(0, ge=0, le=2**63 - 1)
 
 
+class VideoSettings(_Model):
+    """The run's video, ``execution.mp4`` (``execution.gif`` where OpenCV is not installed):
+    the overview camera's picture every ``speed / fps`` seconds of simulated time, played
+    at ``fps`` (``speed`` 3: three times as fast as the robot moved), the step and phase written
+    on each frame. ``execution.video: false`` (or ``rpo run --no-video``) turns it off."""
+
+    enabled: bool = True
+    width: int = Field(320, ge=16, le=1920)
+    height: int = Field(240, ge=16, le=1080)
+    fps: float = Field(8.0, gt=0, le=60)
+    speed: float = Field(3.0, gt=0, le=100)
+    format: Literal["auto", "mp4", "gif"] = "auto"
+
+
 class ExecutionSettings(_Model):
     success_cm: float = Field(3.0, gt=0, le=100)
     success_deg: float = Field(20.0, gt=0, le=180)
@@ -529,6 +543,12 @@ class ExecutionSettings(_Model):
     replan_deg: float = Field(5.0, gt=0, le=180)
     replan_timeout_s: _Seconds = 60.0
     max_replans: int = Field(3, ge=0, le=100)
+    video: VideoSettings = Field(default_factory=VideoSettings)
+
+    @field_validator("video", mode="before")
+    @classmethod
+    def _video_switch(cls, v: Any) -> Any:
+        return {"enabled": v} if isinstance(v, bool) else v
 
 
 class NoiseSettings(_Model):
