@@ -1,5 +1,5 @@
 """Reporting a run: the terminal summary, ``plan.json``, ``stats.json``, ``task.yaml``,
-pictures and the video ``execution.mp4`` (``.gif``)."""
+pictures, the 3D plan ``plan.glb`` and the video ``execution.mp4`` (``.gif``)."""
 
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def print_report(report: RunReport, console: Console, executed: bool, out_dir: P
 
 def write_outputs(report: RunReport, out_dir: Path) -> None:
     """plan.json (with the executed joint trajectories), stats.json, task.yaml, PNGs (scene
-    before, after each step, planned clouds) and the execution's video."""
+    before, after each step, planned clouds), plan.glb and the execution's video."""
     out_dir.mkdir(parents=True, exist_ok=True)
     plan = report.plan
     plan_data: dict[str, Any] = {
@@ -86,6 +86,12 @@ def write_outputs(report: RunReport, out_dir: Path) -> None:
         (out_dir / "task.yaml").write_text(
             f"# the task of this run, as validated (overrides applied); rpo replay {out_dir} reads it\n"
             + yaml.safe_dump(report.task_spec.model_dump(mode="json"), sort_keys=False))
+    if report.task_spec is not None:
+        from .plan3d import write_plan_glb
+
+        write_plan_glb(out_dir / "plan.glb", report.task_spec.surfaces,
+                       report.observation.object_points if report.observation is not None else None,
+                       list(plan.steps) if plan and plan.found else [])
     _save_png(report.images.get("before"), out_dir / "scene_0_before.png")
     for o in report.executed:
         _save_png(o.image, out_dir / f"scene_{o.step + 1}_after_{o.skill}.png")
