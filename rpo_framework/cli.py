@@ -157,6 +157,29 @@ def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional
 
 
 @app.command()
+def replay(run_dir: Path = typer.Argument(..., help="A run's folder (runs/<task>-<time>/) written by rpo run."),
+           as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+    """Execute a run's recorded joint trajectories again in a fresh scene (no planning); report where the
+    object ends and its error to the run's final pose (exit 0 within 1 cm / 5 deg, else 1)."""
+    from .replay import replay_run
+
+    if as_json:
+        with _stdout_to_stderr():
+            res = replay_run(run_dir)
+        typer.echo(json.dumps(res.as_dict(), indent=2))
+    else:
+        with out.status(f"replaying {run_dir}…") as status:
+            res = replay_run(run_dir, on_step=lambda i, skill: status.update(f"replayed step {i + 1} ({skill})"))
+        d = res.as_dict()
+        out.print(f"replayed {res.task} on {res.backend}: {res.steps} steps, {res.calls} simulator calls in {res.wall_s:.1f} s")
+        out.print(f"final object pose  {d['final_pose'][:3]} quat {d['final_pose'][3:]}")
+        out.print(f"the run ended at   {d['recorded_final_pose'][:3]} quat {d['recorded_final_pose'][3:]}")
+        out.print(f"error to the run's final pose: {res.error_cm:.3f} cm / {res.error_deg:.2f}° — "
+                  + ("[bold green]matches[/]" if res.matches else "[bold red]differs[/]"))
+    raise typer.Exit(0 if res.matches else 1)
+
+
+@app.command()
 def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate data for (e.g. pull_right)."),
             samples: int = typer.Option(1000, help="Kept samples to generate."),
             out_dir: Optional[Path] = typer.Option(None, "--out", help="Dataset folder."),
