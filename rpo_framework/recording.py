@@ -89,6 +89,7 @@ class StepRecord:
     segments: list[dict[str, Any]] = field(default_factory=list)
     ok: bool = False
     contact_kept: bool = False
+    object_pose_after: np.ndarray | None = None
 
     def contact_phases(self) -> list[dict[str, Any]]:
         """The segments in which the palms touch the object, with their simulated times:
@@ -107,7 +108,10 @@ class StepRecord:
     def as_dict(self) -> dict[str, Any]:
         return {"step": self.step, "skill": self.skill, "arms": list(self.arms), "ok": bool(self.ok),
                 "contact_kept": bool(self.contact_kept), "t_start": round(self.t_start, T_DECIMALS),
-                "t_end": round(self.t_end, T_DECIMALS), "segments": self.segments,
+                "t_end": round(self.t_end, T_DECIMALS),
+                "object_pose_after": (to_pose7(self.object_pose_after).tolist()
+                                      if self.object_pose_after is not None else None),
+                "segments": self.segments,
                 "contact_phases": self.contact_phases(), "calls": [c.as_dict() for c in self.calls]}
 
 
@@ -195,6 +199,10 @@ class ExecutionRecorder:
         st.t_end = self.clock
         st.ok, st.contact_kept = bool(result.ok), bool(result.contact_kept)
         st.segments = [dict(s) for s in (result.info or {}).get("segments", [])]
+        try:
+            st.object_pose_after = np.asarray(self.backend.object_pose(), float)
+        except Exception:  # a stand-in without poses
+            st.object_pose_after = None
         self._current = None
 
     def _label(self, phase: str) -> None:

@@ -38,6 +38,7 @@ class ReplayResult:
     error_cm: float
     error_deg: float
     wall_s: float
+    #: per replayed step: where the object was after it, in the run and in the replay
     step_errors: list[dict[str, Any]] = field(default_factory=list)
 
     @property
@@ -50,7 +51,7 @@ class ReplayResult:
                 "recorded_final_pose": [round(float(x), 6) for x in to_pose7(self.recorded_final_pose)],
                 "error_cm": round(self.error_cm, 4), "error_deg": round(self.error_deg, 3),
                 "matches": self.matches, "tolerance": {"cm": MATCH_CM, "deg": MATCH_DEG},
-                "wall_s": round(self.wall_s, 2)}
+                "per_step": self.step_errors, "wall_s": round(self.wall_s, 2)}
 
 
 @dataclass
@@ -134,8 +135,12 @@ def load_run(folder: str | Path, registry: Any = None) -> RunRecord:
         raise RpoError(f"{plan_file}: nothing to replay: {why}")
     if not isinstance(ex, dict) or not isinstance(ex.get("steps"), list):
         raise RpoError(f"{plan_file}: execution: expected an object with a list of steps")
-    steps = [{"skill": s.get("skill", "") if isinstance(s, dict) else "", "calls": _calls(s, i, str(plan_file))}
-             for i, s in enumerate(ex["steps"])]
+    steps = []
+    for i, s in enumerate(ex["steps"]):
+        calls = _calls(s, i, str(plan_file))
+        after = s.get("object_pose_after")
+        steps.append({"skill": str(s.get("skill", "")), "calls": calls,
+                      "after": None if after is None else _pose7(after, f"{plan_file}: execution.steps.{i}.object_pose_after")})
     if not any(s["calls"] for s in steps):
         raise RpoError(f"{plan_file}: nothing to replay: the execution made no simulator calls")
     final = _pose7(ex.get("final_pose"), f"{plan_file}: execution.final_pose")
@@ -172,7 +177,11 @@ def replay_run(folder: str | Path, registry: Any = None,
                 else:
                     backend.step(c[1])
                 n_calls += 1
-            step_errors.append({"step": i, "skill": st["skill"], "object_pose": to_pose7(backend.object_pose()).tolist()})
+            entry: dict[str, Any] = {"step": i, "skill": st["skill"]}
+            if st["after"] is not None:
+                cm, deg = pose_error(backend.object_pose(), st["after"])
+                entry.update(error_cm=round(float(cm), 4), error_deg=round(float(deg), 3))
+            step_errors.append(entry)
             if on_step is not None:
                 on_step(i, st["skill"])
         final = np.asarray(backend.object_pose(), float)

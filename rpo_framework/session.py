@@ -233,6 +233,11 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
     ``video`` — by default the task's ``execution.video.enabled`` — a video file that
     :func:`~rpo_framework.report.write_outputs` moves into the run's folder)."""
     t0 = time.perf_counter()
+    film = execute and (task.execution.video.enabled if video is None else bool(video))
+    if film:
+        from .video import check_format
+
+        check_format(task.execution.video.format)  # before anything is planned
     session = open_session(task, registry, seed)
     try:
         report = RunReport(task=task.name, seed=session.seed, plan=None, observation=None, task_spec=task)
@@ -243,7 +248,6 @@ def run_task(task: Task, registry: Registry | None = None, seed: int | None = No
         plan_result, obs, _ = session.plan(progress)
         report.plan, report.observation = plan_result, obs
         if plan_result.found and execute:
-            film = task.execution.video.enabled if video is None else bool(video)
             recorder = ExecutionRecorder(session.backend, task.execution.video if film else None)
             try:
                 report.executed = session.execute(plan_result, on_step, progress, recorder=recorder)

@@ -31,7 +31,7 @@ from .errors import RpoError
 
 #: A frame whose robot joints (rad) and object pose (m, rotation matrix entries) are all
 #: within this of the last drawn frame's reuses its picture: at the overview camera's
-#: scale (about 4 mm a pixel at 320 x 240) the change is a fraction of a pixel.
+#: scale (about 5 mm a pixel at 288 x 216) the change is a fraction of a pixel.
 STILL = 1e-3
 #: Height (pixels) of the banner on top of each frame.
 BANNER_H = 16
@@ -130,6 +130,13 @@ class _Gif:
         self._frames = []
 
 
+def check_format(fmt: str) -> None:
+    """Refuse ``format: mp4`` where OpenCV is missing (before a run plans and executes)."""
+    if fmt == "mp4" and not mp4_available():
+        raise RpoError("execution.video.format mp4 needs OpenCV (the cv2 module, installed with "
+                       "pip install 'rpo[sapien]'); use format auto or gif")
+
+
 def _open_encoder(fmt: str, folder: Path, width: int, height: int, fps: float) -> tuple[Any, list[str]]:
     """The encoder for ``fmt`` (auto | mp4 | gif) and notes about the choice."""
     notes = []
@@ -142,8 +149,7 @@ def _open_encoder(fmt: str, folder: Path, width: int, height: int, fps: float) -
                     raise RpoError(f"execution.video.format mp4: {exc}") from None
                 notes.append(f"{exc}: GIF instead")
         elif fmt == "mp4":
-            raise RpoError("execution.video.format mp4 needs OpenCV (the cv2 module, installed with "
-                           "pip install 'rpo[sapien]'); use format auto or gif")
+            check_format(fmt)
         else:
             notes.append("no OpenCV (cv2) installed: GIF instead of MP4")
     return _Gif(folder / "execution.gif", width, height, fps), notes
@@ -158,6 +164,7 @@ class VideoRecorder:
     """
 
     def __init__(self, backend: Any, settings: Any):
+        check_format(settings.format)
         self.backend = backend
         self.width, self.height = int(settings.width), int(settings.height)
         self.fps, self.speed = float(settings.fps), float(settings.speed)
@@ -195,10 +202,13 @@ class VideoRecorder:
             self._frame(repeat=1, force=True)
         if self._enc is not None:
             t0 = time.perf_counter()
-            self._enc.close()
+            try:
+                self._enc.close()
+                self.info.path = self._enc.path
+                self.info.format = self._enc.suffix[1:]
+            except OSError as exc:
+                self.info.reason = f"the video could not be written: {exc}"
             self.info.encode_s += time.perf_counter() - t0
-            self.info.path = self._enc.path
-            self.info.format = self._enc.suffix[1:]
             self._enc = None
         self.info.duration_s = self._clock
         return self.info
@@ -245,16 +255,22 @@ class VideoRecorder:
         frame[:BANNER_H] = self._banner(self.label, self._clock)
         t1 = time.perf_counter()
         self.info.banner_s += t1 - t0
-        if self._enc is None:
-            self._dir = Path(tempfile.mkdtemp(prefix="rpo_video_"))
-            # the folder lives as long as the info (the report) unless the file is moved first
-            self.info.cleanup = weakref.finalize(self.info, shutil.rmtree, str(self._dir), True)
-            self._enc, notes = _open_encoder(self.format, self._dir, self.width, self.height, self.fps)
-            self.info.notes += notes
-        for _ in range(repeat):
-            self._enc.add(frame)
+        try:
+            if self._enc is None:
+                self._dir = Path(tempfile.mkdtemp(prefix="rpo_video_"))
+                # the folder lives as long as the info (the report) unless the file is moved first
+                self.info.cleanup = weakref.finalize(self.info, shutil.rmtree, str(self._dir), True)
+                self._enc, notes = _open_encoder(self.format, self._dir, self.width, self.height, self.fps)
+                self.info.notes += notes
+            for _ in range(repeat):
+                self._enc.add(frame)
+        except OSError as exc:  # a full disk, say: the video stops, the run goes on
+            self.off = True
+            self.info.reason = f"the video stopped at {self._clock:.1f} s: {exc}"
+            return
+        finally:
+            self.info.encode_s += time.perf_counter() - t1
         self.info.frames += repeat
-        self.info.encode_s += time.perf_counter() - t1
 
     def _banner(self, label: str, clock: float) -> np.ndarray:
         """``BANNER_H`` rows: the label on the left, the simulated time (and the speed-up)

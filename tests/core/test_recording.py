@@ -144,7 +144,7 @@ def read_mp4(path: Path) -> list[np.ndarray]:
 
 def test_the_video_films_the_motion_with_the_step_written_on_it():
     backend = FilmedBackend()
-    recording = record_one_step(backend, VideoSettings(fps=10, speed=1.0, format="mp4"))
+    recording = record_one_step(backend, VideoSettings(width=320, height=240, fps=10, speed=1.0, format="mp4"))
     info = recording.video
     assert info.format == "mp4" and info.path.name == "execution.mp4" and info.path.is_file()
     # a frame at 0, 0.1, ..., 2.4 s of simulated time and one at the end (2.48 s)
@@ -172,7 +172,7 @@ def test_a_still_scene_is_drawn_once():
 def test_gif_video():
     from PIL import Image
 
-    info = record_one_step(FilmedBackend(), VideoSettings(fps=5, speed=2.0, format="gif")).video
+    info = record_one_step(FilmedBackend(), VideoSettings(width=320, height=240, fps=5, speed=2.0, format="gif")).video
     assert info.path.suffix == ".gif"
     with Image.open(info.path) as im:
         assert im.n_frames == info.frames == 8 and im.size == (320, 240)
@@ -189,7 +189,7 @@ def test_a_backend_that_cannot_film_gives_the_reason_and_no_file():
 def test_video_settings_in_a_task():
     base = yaml.safe_load((ROOT / "tasks" / "grasp_pull.yaml").read_text())
     t = parse_task(base)
-    assert t.execution.video.enabled and (t.execution.video.width, t.execution.video.height) == (320, 240)
+    assert t.execution.video.enabled and (t.execution.video.width, t.execution.video.height) == (288, 216)
     assert not parse_task(base, ["execution.video=false"]).execution.video.enabled
     assert parse_task(base, ["execution.video.fps=4"]).execution.video.fps == 4
 
@@ -210,3 +210,37 @@ def test_write_outputs_moves_the_video_and_writes_the_trajectories(tmp_path):
     assert stats["video"]["file"] == "execution.mp4" and stats["video"]["frames"] == recording.video.frames
     assert stats["video"]["share_of_run"] == pytest.approx(recording.video.total_s / 10.0, abs=1e-4)
     assert parse_task(yaml.safe_load((tmp_path / "task.yaml").read_text())) == task
+
+
+def test_without_opencv_auto_is_a_gif_and_mp4_is_refused(monkeypatch):
+    from rpo_framework import video as video_mod
+    from rpo_framework.errors import RpoError
+
+    monkeypatch.setattr(video_mod, "mp4_available", lambda: False)
+    info = record_one_step(FilmedBackend(), VideoSettings(format="auto")).video
+    assert info.path.suffix == ".gif" and "GIF instead of MP4" in info.notes[0]
+    with pytest.raises(RpoError, match="format mp4 needs OpenCV"):
+        ExecutionRecorder(FilmedBackend(), VideoSettings(format="mp4"))
+
+
+def test_a_failing_encoder_stops_the_video_not_the_execution(monkeypatch):
+    from rpo_framework import video as video_mod
+
+    class Full:
+        suffix, path = ".mp4", None
+
+        def __init__(self, *a):
+            self.n = 0
+
+        def add(self, rgb):
+            self.n += 1
+            if self.n > 3:
+                raise OSError("No space left on device")
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(video_mod, "_Mp4", Full)
+    recording = record_one_step(FilmedBackend(), VideoSettings(fps=10, speed=1.0))
+    assert "the video stopped at" in recording.video.reason and "No space left" in recording.video.reason
+    assert recording.video.frames == 3 and len(recording.steps[0].calls) == 6
