@@ -526,8 +526,8 @@ class VideoSettings(_Model):
     on each frame. ``execution.video: false`` (or ``rpo run --no-video``) turns it off."""
 
     enabled: bool = True
-    width: int = Field(320, ge=16, le=1920)
-    height: int = Field(240, ge=16, le=1080)
+    width: int = Field(288, ge=16, le=1920)
+    height: int = Field(216, ge=16, le=1080)
     fps: float = Field(8.0, gt=0, le=60)
     speed: float = Field(3.0, gt=0, le=100)
     format: Literal["auto", "mp4", "gif"] = "auto"
