@@ -53,7 +53,7 @@ def run_trial(args: tuple) -> dict:
     task = parse_task(problem.task_dict(sampler, budget_s, backend, settings))
     t0 = time.perf_counter()
     try:
-        report = run_task(task, seed=seed)
+        report = run_task(task, seed=seed, video=False)  # nothing is written: no video
     except Exception as exc:  # a crashed trial counts as a failure, with its reason
         return {"skeleton": skeleton, "seed": seed, "flip": flip, "plan_found": False, "success": False,
                 "error": repr(exc), "wall_s": time.perf_counter() - t0}

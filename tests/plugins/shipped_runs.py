@@ -19,8 +19,10 @@ RUNS = [("pull_grasp_pull", "pybullet"), ("bookshelf", "pybullet"), ("grasp_pull
         ("pull_grasp", "sapien"), ("pull_grasp", "pybullet"), ("grasp_pull", "pybullet")]
 
 
-def run_all(out_root: Path, workers: int = 2, timeout: float = 900) -> dict[tuple[str, str], tuple]:
-    """``{(task, backend): (CompletedProcess, out_dir)}`` for every entry of :data:`RUNS`."""
+def run_all(out_root: Path, workers: int | None = None, timeout: float = 900) -> dict[tuple[str, str], tuple]:
+    """``{(task, backend): (CompletedProcess, out_dir)}`` for every entry of :data:`RUNS`;
+    ``workers`` runs at a time (default: ``RPO_SHIPPED_RUN_WORKERS``, else 2)."""
+    workers = workers or int(os.environ.get("RPO_SHIPPED_RUN_WORKERS", "2"))
     env = {**os.environ, "OMP_NUM_THREADS": "1"}  # one core each
 
     def one(item):
