@@ -168,17 +168,11 @@ def replay(run_dir: Path = typer.Argument(..., help="A run's folder (runs/<task>
             res = replay_run(run_dir)
         typer.echo(json.dumps(res.as_dict(), indent=2))
     else:
+        from .replay import print_replay
+
         with out.status(f"replaying {run_dir}…") as status:
             res = replay_run(run_dir, on_step=lambda i, skill: status.update(f"replayed step {i + 1} ({skill})"))
-        d = res.as_dict()
-        out.print(f"replayed {res.task} on {res.backend}: {res.steps} steps, {res.calls} simulator calls in {res.wall_s:.1f} s")
-        for e in res.step_errors:
-            if "error_cm" in e:
-                out.print(f"  after step {e['step'] + 1} {e['skill']}: {e['error_cm']:.3f} cm / {e['error_deg']:.2f}° from the run")
-        out.print(f"final object pose  {d['final_pose'][:3]} quat {d['final_pose'][3:]}")
-        out.print(f"the run ended at   {d['recorded_final_pose'][:3]} quat {d['recorded_final_pose'][3:]}")
-        out.print(f"error to the run's final pose: {res.error_cm:.3f} cm / {res.error_deg:.2f}° — "
-                  + ("[bold green]matches[/]" if res.matches else "[bold red]differs[/]"))
+        print_replay(res, out)
     raise typer.Exit(0 if res.matches else 1)
 
 

@@ -191,3 +191,18 @@ def replay_run(folder: str | Path, registry: Any = None,
     return ReplayResult(task=rec.task.name, backend=rec.backend, steps=len(rec.steps), calls=n_calls, final_pose=final,
                         recorded_final_pose=rec.final_pose, error_cm=float(cm), error_deg=float(deg),
                         wall_s=time.perf_counter() - t0, step_errors=step_errors)
+
+
+def print_replay(res: ReplayResult, console: Any) -> None:
+    """The terminal summary of a replay (``console``: a rich Console)."""
+    d = res.as_dict()
+    console.print(f"replayed {res.task} on {res.backend}: {res.steps} steps, {res.calls} simulator calls "
+                  f"in {res.wall_s:.1f} s")
+    for e in res.step_errors:
+        if "error_cm" in e:
+            console.print(f"  after step {e['step'] + 1} {e['skill']}: {e['error_cm']:.3f} cm / "
+                          f"{e['error_deg']:.2f}° from the run")
+    console.print(f"final object pose  {d['final_pose'][:3]} quat {d['final_pose'][3:]}")
+    console.print(f"the run ended at   {d['recorded_final_pose'][:3]} quat {d['recorded_final_pose'][3:]}")
+    console.print(f"error to the run's final pose: {res.error_cm:.3f} cm / {res.error_deg:.2f}° — "
+                  + ("[bold green]matches[/]" if res.matches else "[bold red]differs[/]"))
