@@ -11,6 +11,7 @@ one clear message, as the CLI prints them.
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Union
 
@@ -67,10 +68,11 @@ class PlannedRun:
     ``with`` block.
     """
 
-    def __init__(self, session: Session, report: RunReport):
+    def __init__(self, session: Session, report: RunReport, started: float | None = None):
         self._session: Session | None = session
         self.task: Task = session.task
         self.report = report
+        self._started = time.perf_counter() if started is None else started  # for report.wall_s
 
     @property
     def plan(self) -> Plan:
@@ -145,6 +147,7 @@ def plan(task: TaskLike, seed: int | None = None, *, gui: bool = False, registry
     ``--cloud-frame``). A bad cloud is an :class:`RpoError` before any scene is built.
     :func:`execute` then runs the plan in the task's own scene, with its true object.
     """
+    t0 = time.perf_counter()
     check_seed(seed)
     reg = registry or get_registry()
     task = _as_task(task, reg, gui)
@@ -163,29 +166,37 @@ def plan(task: TaskLike, seed: int | None = None, *, gui: bool = False, registry
     except BaseException:
         session.close()
         raise
-    return PlannedRun(session, report)
+    return PlannedRun(session, report, started=t0)
 
 
 def execute(planned: PlannedRun, *, out_dir: str | os.PathLike[str] | None = None, on_step: StepFn | None = None,
-            progress: ProgressFn | None = None) -> RunReport:
+            progress: ProgressFn | None = None, video: bool | None = None) -> RunReport:
     """Execute a :class:`PlannedRun` in physics, in the scene it was planned in, measure
     the final pose against the goal and release the simulator.
 
     When no plan was found nothing is executed (``success`` is false). ``on_step`` is
     called with each executed step's :class:`StepOutcome`; ``progress`` as in :func:`plan`
     while replanning. With ``out_dir`` the run's files are written there (see :func:`run`).
-    Returns the :class:`RunReport`. A :class:`PlannedRun` executes once.
+    Returns the :class:`RunReport`. A :class:`PlannedRun` executes once. The execution's
+    joint trajectories are recorded (``report.recording``, written to ``plan.json``) and,
+    with ``video`` (default: the task's ``execution.video.enabled``), filmed into
+    ``execution.mp4`` (or ``.gif``; docs/run-outputs.md).
     """
     if not isinstance(planned, PlannedRun):
         raise RpoError(f"execute: expected what rpo.plan returns, got {type(planned).__name__}")
     check_out_dir(out_dir)
+    if video is None or video:
+        from .video import check_format
+
+        check_format(planned.task.execution.video.format)
     session = planned._session
     if session is None:
         raise RpoError(f"execute: this plan of {planned.task.name!r} was already executed or closed; plan again")
     try:
         if planned.found and hasattr(session, "execution_session"):  # planned for a cloud: the true object's scene
             session = planned._session = session.execution_session(planned.report)
-        report = execute_run(session, planned.report, on_step, progress)
+        report = execute_run(session, planned.report, on_step, progress, video=video)
+        report.wall_s = time.perf_counter() - planned._started
     finally:
         planned.close()
     if out_dir is not None:
@@ -199,7 +210,7 @@ _execute = execute  # run() has an argument of that name
 def run(task: TaskLike, seed: int | None = None, *, out_dir: str | os.PathLike[str] | None = None,
         execute: bool = True, gui: bool = False, registry: Registry | None = None,
         progress: ProgressFn | None = None, on_step: StepFn | None = None, cloud: Any = None,
-        cloud_frame: Any = None) -> RunReport:
+        cloud_frame: Any = None, video: bool | None = None) -> RunReport:
     """Plan and execute a task, as ``rpo run`` does (``execute=False``: plan only, as
     ``rpo plan``), and return the :class:`RunReport` (``success``, ``pose_error_cm`` /
     ``_deg``, ``plan``, ``executed``, ``as_dict()``).
@@ -210,9 +221,14 @@ def run(task: TaskLike, seed: int | None = None, *, out_dir: str | os.PathLike[s
     ``runs/<task>-<time>/`` unless ``--out`` is given); without it nothing is written.
     """
     check_out_dir(out_dir)
+    if execute and (video is None or video) and not isinstance(task, (str, os.PathLike)):
+        from .video import check_format
+
+        check_format(task.execution.video.format)  # before anything is planned
     planned = plan(task, seed, gui=gui, registry=registry, progress=progress, cloud=cloud, cloud_frame=cloud_frame)
     if execute:
-        return _execute(planned, out_dir=out_dir, on_step=on_step, progress=progress)
+        return _execute(planned, out_dir=out_dir, on_step=on_step, progress=progress, video=video)
+    planned.report.wall_s = time.perf_counter() - planned._started
     planned.close()
     if out_dir is not None:
         write_outputs(planned.report, out_dir)

@@ -162,9 +162,31 @@ def run(task: Path = typer.Argument(..., help="Task YAML file."), seed: Optional
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
         gui: bool = typer.Option(False, "--gui", help="Watch it in the backend's viewer: execution in real time, each "
                                  "step's planned clouds and palm contacts drawn (needs a display; exit 2 at once without)."),
-        cloud: Optional[Path] = CloudOpt, cloud_frame: Optional[str] = CloudFrameOpt) -> None:
+        cloud: Optional[Path] = CloudOpt, cloud_frame: Optional[str] = CloudFrameOpt,
+        no_video: bool = typer.Option(False, "--no-video", help="Do not film the execution (same as --set execution.video=false).")) -> None:
     """Build the scene, observe, plan and execute in physics; report the result (exit 0 on success)."""
-    _plan_or_run(task, set_, seed, out_dir, as_json, execute=True, gui=gui, cloud=(cloud, cloud_frame))
+    _plan_or_run(task, [*(set_ or []), "execution.video=false"] if no_video else set_, seed, out_dir, as_json,
+                 execute=True, gui=gui, cloud=(cloud, cloud_frame))
+
+
+@app.command()
+def replay(run_dir: Path = typer.Argument(..., help="A run's folder (runs/<task>-<time>/) written by rpo run."),
+           as_json: bool = typer.Option(False, "--json", help="Print one JSON object on stdout.")) -> None:
+    """Execute a run's recorded joint trajectories again in a fresh scene (no planning); report where the
+    object ends and its error to the run's final pose (exit 0 within 1 cm / 5 deg, else 1)."""
+    from .replay import replay_run
+
+    if as_json:
+        with _stdout_to_stderr():
+            res = replay_run(run_dir)
+        typer.echo(json.dumps(res.as_dict(), indent=2))
+    else:
+        from .replay import print_replay
+
+        with out.status(f"replaying {run_dir}…") as status:
+            res = replay_run(run_dir, on_step=lambda i, skill: status.update(f"replayed step {i + 1} ({skill})"))
+        print_replay(res, out)
+    raise typer.Exit(0 if res.matches else 1)
 
 
 @app.command()

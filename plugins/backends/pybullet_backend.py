@@ -258,9 +258,14 @@ class _World:
             pb.changeDynamics(self.robot, self.link_index[links["gel"][arm]],
                               lateralFriction=cfg["gel_lateral_friction"], physicsClientId=c)
 
-        if not kinematic:  # an (invisible: rendering it costs a third of observe()) floor
-            floor = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)  # catches what falls
-            groups["floor"] = [(pb.createMultiBody(0.0, floor, -1, [0, 0, 0], physicsClientId=c), -1)]
+        if not kinematic:  # an invisible floor that catches what falls
+            floor = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+            body = pb.createMultiBody(0.0, floor, -1, [0, 0, 0], physicsClientId=c)
+            # The TinyRenderer draws a body without a visual shape by its collision shape (a
+            # checkered plane to the horizon): transparent, it is skipped, which halves the
+            # cost of a picture (observe() and the video frames; the clouds are the same).
+            pb.changeVisualShape(body, -1, rgbaColor=[1.0, 1.0, 1.0, 0.0], physicsClientId=c)
+            groups["floor"] = [(body, -1)]
 
         # ---------------------------------------------------------------- object
         self.object, self.object_com = self._add_object(task, object_file)
@@ -682,9 +687,12 @@ class PybulletBackend(SceneBackend):
         """Simulate ``seconds`` holding the current joint targets (in real time in the GUI)."""
         w = self._require()
         pace = self._pacer()
+        listen = self.physics_listener
         for _ in range(int(round(max(0.0, seconds) / self.time_step))):
             pb.stepSimulation(physicsClientId=w.cid)
             pace()
+            if listen is not None:
+                listen(self.time_step)
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         """Track ``trajectory`` under position control at the physics rate.
@@ -704,10 +712,13 @@ class PybulletBackend(SceneBackend):
         targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
         n = len(targets)
         c = w.cid
+        listen, h = self.physics_listener, self.time_step
         for k in range(n):
             self._command(targets[k], vel[k])
             pb.stepSimulation(physicsClientId=c)
             pace()
+            if listen is not None:
+                listen(h)
         self._targets = q[-1].copy()
         self._command(self._targets)
         err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
@@ -717,6 +728,8 @@ class PybulletBackend(SceneBackend):
                 break
             pb.stepSimulation(physicsClientId=c)
             pace()
+            if listen is not None:
+                listen(h)
             err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
         after = self.object_pose()
         ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))

@@ -787,9 +787,12 @@ class SapienBackend(SceneBackend):
         """Simulate ``seconds`` holding the current joint targets (in real time in the viewer)."""
         w = self._require()
         pace = self._pacer()
+        listen = self.physics_listener
         for _ in range(int(round(max(0.0, seconds) / self.time_step))):
             w.scene.step()
             pace()
+            if listen is not None:
+                listen(self.time_step)
 
     def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
         """Track ``trajectory`` with the joint position drives at the physics rate.
@@ -808,10 +811,13 @@ class SapienBackend(SceneBackend):
         n = len(targets)
         step = w.scene.step
         pace = self._pacer()
+        listen, h = self.physics_listener, self.time_step
         for k in range(n):
             self._command(targets[k], vel[k])
             step()
             pace()
+            if listen is not None:
+                listen(h)
         self._targets = q[-1].copy()
         self._command(self._targets)
         err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
@@ -821,6 +827,8 @@ class SapienBackend(SceneBackend):
                 break
             step()
             pace()
+            if listen is not None:
+                listen(h)
             err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
         after = self.object_pose()
         ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))
@@ -1020,6 +1028,17 @@ class SapienBackend(SceneBackend):
         axes = [v.add_coordinate_frame(_pose(T), length=0.05, radius=0.003) for T in frames]
         self._drawn = (clouds, axes)
         self._redraw()
+
+    def video_frame(self, width: int, height: int) -> np.ndarray | None:
+        """A frame of the run's video: SAPIEN's renderer; ``None`` without a render device
+        (a ray-cast picture takes 0.1-0.7 s, far too slow to film; see ``no_video_reason``)."""
+        self._require()
+        return self.render(width, height) if self.use_renderer else None
+
+    @property
+    def no_video_reason(self) -> str:
+        return "" if self.use_renderer else ("SAPIEN finds no render device here and ray casting a picture takes "
+                                             "0.1-0.7 s, too slow to film")
 
     # ------------------------------------------------------------------ teardown
 

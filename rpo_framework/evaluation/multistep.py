@@ -235,7 +235,7 @@ def run_trial(job: MultistepJob) -> dict[str, Any]:
         task = parse_task(problem.task_dict(job.spec.sampler, job.budget_s, job.backend, job.spec.settings,
                                             noise=job.noise or False), source=f"problem {job.shape} {job.skeleton} {job.seed}")
         tracker = StepFailures(len(rec["skills"]))
-        report = run_task(task, seed=job.seed, progress=tracker)
+        report = run_task(task, seed=job.seed, progress=tracker, video=False)  # nothing is written: no video
         d = report.as_dict()
         stats = d.get("stats") or {}
         rec.update(plan_found=d["plan_found"], success=d["success"], planning_time_s=d["planning_time_s"],
