@@ -318,6 +318,13 @@ eval_app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_except
 app.add_typer(eval_app, name="eval")
 
 
+def _warn_crashed(rows: list[dict], summary: dict) -> None:
+    """One warning line when an evaluation's trials raised errors (they count as failures)."""
+    crashed = sum(r["crashed"] for r in rows)
+    if crashed:
+        err.print(f"[yellow]warning:[/] {crashed} trials raised errors (counted as failures), e.g. {summary['crashed_example']}")
+
+
 @eval_app.command("single-step")
 def eval_single_step(
         skill: str = typer.Option(..., help="Skill to evaluate (e.g. pull_right, push_right, grasp_reorient)."),
@@ -346,9 +353,7 @@ def eval_single_step(
         return
     summary = single_step_command(skill, sampler, ablation, set_ or [], console=out, **kwargs)
     out.print(summary_table(skill, summary["samplers"], objects * poses, attempts))
-    crashed = sum(r["crashed"] for r in summary["samplers"])
-    if crashed:
-        err.print(f"[yellow]warning:[/] {crashed} trials raised errors (counted as failures), e.g. {summary['crashed_example']}")
+    _warn_crashed(summary["samplers"], summary)
     files = summary["files"]
     out.print(f"per-trial results: {files['csv']}; charts: {files['success_png']}, {files['breakdown_png']}; "
               f"wall time {summary['wall_s']:.0f} s")
@@ -388,9 +393,7 @@ def eval_multistep(
     summary = multistep_command(console=out, **kwargs)
     for table in summary_tables(summary["rows"], budget_s):
         out.print(table)
-    crashed = sum(r["crashed"] for r in summary["rows"])
-    if crashed:
-        err.print(f"[yellow]warning:[/] {crashed} trials raised errors (counted as failures), e.g. {summary['crashed_example']}")
+    _warn_crashed(summary["rows"], summary)
     files = summary["files"]
     out.print(f"per-trial results: {files['csv']}, {files['trials_json']}; summary: {files['summary_json']}; "
               f"wall time {summary['wall_s']:.0f} s")

@@ -533,16 +533,24 @@ def _run_ray(args: list[tuple], address: str | None, out_dir: Path, record: Call
                     tick(res["stats"]["attempts"], res["samples"])
                     record(res)
         except BaseException:  # Ctrl-C, SIGTERM: the cluster stops working on this run
-            for r in refs:
-                try:
-                    ray.cancel(r, force=True)
-                except Exception:
-                    pass
+            cancel_ray_tasks(refs)
             raise
         finally:
             if started:
                 ray.shutdown()
     return failed
+
+
+def cancel_ray_tasks(refs: Any) -> None:
+    """Cancel every Ray task of ``refs`` (force: their workers stop), ignoring tasks that
+    are already done or gone; on an interrupted run, so that the cluster stops working on it."""
+    import ray
+
+    for r in refs:
+        try:
+            ray.cancel(r, force=True)
+        except Exception:
+            pass
 
 
 def _summarise(manifest: dict[str, Any]) -> None:

@@ -38,14 +38,13 @@ import statistics
 import sys
 import time
 from collections import Counter
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from ..errors import RpoError
 from .problems import SHAPES, SKELETONS, SKIPPED, is_flip, random_problem, shape_ranges, skeleton_skills
-from .single_step import SamplerSpec, _jsonable, _split_list, resolve_samplers
+from .single_step import SamplerSpec, _jsonable, _split_list, resolve_samplers, run_pool
 from .stats import mean_ci, wilson_interval
 
 #: Defaults of the protocol (the paper: 200 problems per skeleton, a 5 minute budget).
@@ -291,21 +290,7 @@ def make_jobs(shapes: Sequence[str], skeletons: Sequence[str], specs: Sequence[S
 # ---------------------------------------------------------------------------- executors
 
 def _run_local(jobs: Sequence[MultistepJob], workers: int, take: Callable[[dict[str, Any]], None]) -> None:
-    if workers <= 1:
-        for job in jobs:
-            take(run_trial(job))
-        return
-    import multiprocessing as mp
-
-    ex = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"))
-    try:
-        pending = {ex.submit(run_trial, job) for job in jobs}
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in finished:
-                take(f.result())
-    finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+    run_pool(run_trial, jobs, workers, take)
 
 
 def _ray_trial(plugin_modules: list, job: MultistepJob) -> dict[str, Any]:
@@ -332,7 +317,8 @@ def _run_ray(jobs: Sequence[MultistepJob], address: str | None, workers: int,
         import ray
     except ImportError:
         raise RpoError("--executor ray needs Ray: pip install 'rpo[ray]'") from None
-    from ..datagen.generate import RAY_RETRIES, RAY_RETRY_EXCEPTIONS, _failure_reason, ray_plugin_modules, ray_runtime_env
+    from ..datagen.generate import (RAY_RETRIES, RAY_RETRY_EXCEPTIONS, _failure_reason, cancel_ray_tasks,
+                                    ray_plugin_modules, ray_runtime_env)
     from ..learning import MODELS_ENV, default_models_dir
 
     plugins = ray_plugin_modules()
@@ -361,11 +347,7 @@ def _run_ray(jobs: Sequence[MultistepJob], address: str | None, workers: int,
                         rec["error"] = f"ray: {_failure_reason(exc)}"
                     take(rec)
         except BaseException:  # Ctrl-C, SIGTERM, a fatal trial: the cluster stops working on this run
-            for r in refs:
-                try:
-                    ray.cancel(r, force=True)
-                except Exception:
-                    pass
+            cancel_ray_tasks(refs)
             raise
         finally:
             if started:

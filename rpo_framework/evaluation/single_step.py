@@ -327,21 +327,7 @@ def run_single_step(skill: str, specs: Sequence[SamplerSpec], *, objects: int = 
         if on_trial:
             on_trial(rec, len(records), total)
 
-    if workers <= 1:
-        for job in jobs:
-            take(run_trial(job))
-    else:
-        import multiprocessing as mp
-
-        ex = ProcessPoolExecutor(max_workers=min(workers, total), mp_context=mp.get_context("spawn"))
-        try:
-            pending = {ex.submit(run_trial, job) for job in jobs}
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in finished:
-                    take(f.result())
-        finally:
-            ex.shutdown(wait=True, cancel_futures=True)
+    run_pool(run_trial, jobs, workers, take)
     records.sort(key=lambda r: (order[r["sampler"]], r["object"], r["pose"]))
     return records
 
@@ -573,3 +559,26 @@ def single_step_command(skill: str, samplers: Iterable[str] | None = None, ablat
     summary["command"] = command
     write_outputs(skill, records, rows, out_dir, summary, attempts=attempts)
     return summary
+
+
+def run_pool(fn: Callable[[Any], dict[str, Any]], jobs: Sequence[Any], workers: int,
+             take: Callable[[dict[str, Any]], None]) -> None:
+    """``take(fn(job))`` for every job: in this process with ``workers <= 1``, else on
+    ``workers`` spawned processes, in the order trials finish (an exception ``take``
+    raises cancels the jobs not yet started). The evaluations' results do not depend on
+    it: every trial is seeded from its own job."""
+    if workers <= 1:
+        for job in jobs:
+            take(fn(job))
+        return
+    import multiprocessing as mp
+
+    ex = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=mp.get_context("spawn"))
+    try:
+        pending = {ex.submit(fn, job) for job in jobs}
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in finished:
+                take(f.result())
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
