@@ -42,6 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
+import numpy as np
+
 from ..errors import RpoError
 from .problems import SHAPES, SKELETONS, SKIPPED, is_flip, random_problem, shape_ranges, skeleton_skills
 from .single_step import SamplerSpec, _jsonable, _split_list, resolve_samplers, run_pool
@@ -293,11 +295,46 @@ def _run_local(jobs: Sequence[MultistepJob], workers: int, take: Callable[[dict[
     run_pool(run_trial, jobs, workers, take)
 
 
+_WARM: set[str] = set()
+
+
+def warm_up(backend: str) -> None:
+    """Compile the backend robot's kinematics once in this process, before any trial's
+    planning clock runs: a Ray worker runs the code the driver shipped, whose compiled IK
+    kernel (numba, cached next to the source) is not on disk yet, and its first IK call
+    would otherwise spend seconds of the first trial's planning budget compiling."""
+    if backend in _WARM:
+        return
+    from ..registry import get_registry
+    from ..task import parse_task
+
+    b = get_registry().create("backend", backend)
+    try:
+        b.build_scene(parse_task({"name": "warm-up", "skeleton": ["pull_right"], "goal": {"relative": {}},
+                                  "object": {"shape": {"type": "cuboid", "size": [0.06, 0.06, 0.06]},
+                                             "start": {"surface": "table", "xy": [0.35, 0.0]}}}))
+        robot = b.robot
+        q = np.asarray(robot.home(), float) if callable(getattr(robot, "home", None)) else np.zeros(14)
+        q_arms = {arm: q[robot.arm_slice(arm)] for arm in ("left", "right")}
+        tips = {arm: robot.fk(arm, q_arm) for arm, q_arm in q_arms.items()}
+        for arm, q_arm in q_arms.items():
+            robot.ik(arm, tips[arm], q_arm)
+            if callable(getattr(robot, "jacobian", None)):
+                robot.jacobian(arm, q_arm)
+        if callable(getattr(robot, "ik_local", None)):
+            robot.ik_local(tips, q_arms)
+    finally:
+        b.close()
+    _WARM.add(backend)
+
+
 def _ray_trial(plugin_modules: list, job: MultistepJob) -> dict[str, Any]:
-    """A Ray task: one trial on a worker (the driver's plugins registered first)."""
+    """A Ray task: one trial on a worker (the driver's plugins registered first, the
+    robot's kinematics compiled before the trial: :func:`warm_up`)."""
     from ..datagen.generate import _register_plugins
 
     _register_plugins(plugin_modules)
+    warm_up(job.backend)
     return run_trial(job)
 
 

@@ -251,7 +251,7 @@ def two_problems(tmp_path_factory):
     far inside the budget), one worker."""
     w1 = tmp_path_factory.mktemp("multistep") / "w1"
     r = subprocess.run([sys.executable, "-m", "rpo_framework.cli", "eval", "multistep", "--skeletons", "PG", "--sampler",
-                        "heuristic", "--trials", "2", "--seed", "1001", "--budget-s", "20", "--workers", "1", "--json",
+                        "heuristic", "--trials", "2", "--seed", "1001", "--budget-s", "60", "--workers", "1", "--json",
                         "--out", str(w1)], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     return w1, json.loads(r.stdout)
@@ -285,7 +285,7 @@ def test_two_problem_run_files_report_and_worker_independence(two_problems, tmp_
 
     csv_copy = tmp_path / "copy.csv"
     r = subprocess.run([sys.executable, "benchmarks/multistep.py", "--sampler", "heuristic", "--trials", "2",
-                        "--budget-s", "20", "--workers", "2", "--seed", "1001", "--skeletons", "PG", "--csv",
+                        "--budget-s", "60", "--workers", "2", "--seed", "1001", "--skeletons", "PG", "--csv",
                         str(csv_copy), "--out", str(w2)], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     assert _outcomes(w1 / "trials.json") == _outcomes(w2 / "trials.json")
@@ -311,7 +311,7 @@ def test_ray_executor_gives_the_local_result(two_problems, tmp_path):
     local run made it; the workers get the code shipped by the driver."""
     w1, _ = two_problems
     r = subprocess.run([sys.executable, "-m", "rpo_framework.cli", "eval", "multistep", "--skeletons", "PG", "--sampler",
-                        "heuristic", "--trials", "1", "--seed", "1001", "--budget-s", "20", "--workers", "1",
+                        "heuristic", "--trials", "1", "--seed", "1001", "--budget-s", "60", "--workers", "1",
                         "--executor", "ray", "--out", str(tmp_path / "ray")], capture_output=True, text=True, cwd=ROOT,
                        timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
