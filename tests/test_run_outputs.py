@@ -17,24 +17,13 @@ from rpo_framework.cli import main
 from rpo_framework.plan3d import step_node_name
 from rpo_framework.replay import MATCH_CM, MATCH_DEG, replay_run
 from rpo_framework.video import BANNER_H
+from video_frames import read_mp4
 
 
 def outputs(shipped_runs, task, backend):
     r, out = shipped_runs[(task, backend)]
     assert r.returncode == 0, r.stderr[-2000:]
     return out, json.loads((out / "plan.json").read_text()), json.loads((out / "stats.json").read_text())
-
-
-def read_mp4(path):
-    import cv2
-
-    cap = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            return frames
-        frames.append(f[:, :, ::-1])
 
 
 @pytest.mark.slow

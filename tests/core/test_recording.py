@@ -18,6 +18,7 @@ from rpo_framework.report import write_outputs
 from rpo_framework.session import RunReport
 from rpo_framework.task import VideoSettings, parse_task
 from rpo_framework.video import BANNER_H
+from video_frames import read_mp4
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -128,18 +129,6 @@ def test_contact_phases_are_the_touching_segments_with_their_times():
 def test_a_backend_that_does_not_report_physics_steps_advances_by_the_trajectories():
     st = record_one_step(FilmedBackend(ticks=False)).steps[0]
     assert st.calls[0].t_end == pytest.approx(0.52) and st.calls[-1].t_end == pytest.approx(2.48)
-
-
-def read_mp4(path: Path) -> list[np.ndarray]:
-    import cv2
-
-    cap = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            return frames
-        frames.append(f[:, :, ::-1])
 
 
 def test_the_video_films_the_motion_with_the_step_written_on_it():
