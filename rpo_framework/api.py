@@ -238,8 +238,8 @@ def run(task: TaskLike, seed: int | None = None, *, out_dir: str | os.PathLike[s
 def write_outputs(report: RunReport, out_dir: str | os.PathLike[str]) -> Path:
     """Write a report's files into ``out_dir`` (created if needed): ``plan.json``,
     ``stats.json``, ``scene_0_before.png``, one ``scene_<k>_after_<skill>.png`` per
-    executed step and one ``plan_<k>_<skill>.png`` per planned step; after an execution
-    also the joint trajectories (in ``plan.json``), ``task.yaml``, ``plan.glb`` and the
+    executed step and one ``plan_<k>_<skill>.png`` per planned step, ``task.yaml`` and
+    ``plan.glb``; after an execution also the joint trajectories (in ``plan.json``) and the
     video (``docs/run-outputs.md``). Returns the folder."""
     from .report import write_outputs as _write
 
