@@ -62,7 +62,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import RpoError
-from .feasibility import (CartesianMotion, FeasibilitySettings, MotionSegment, check_motion, palm_name)
+from .feasibility import (EXEC_JUMP, CartesianMotion, FeasibilitySettings, MotionSegment, check_motion, palm_name)
 from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotation_about, slerp_rotations,
                        transform_points)
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
@@ -632,7 +632,7 @@ class PalmSkill(Skill):
                     for a in self.arms:
                         sl = robot.arm_slice(a)
                         sol = robot.ik(a, poses[a][j], rows[-1][sl])
-                        if sol is not None and np.max(np.abs(sol - q_lin[sl])) < 0.2:
+                        if sol is not None and np.max(np.abs(sol - q_lin[sl])) < EXEC_JUMP:
                             q[sl] = sol
                 rows.append(q)
                 times.append(times[-1] + dur / n)
