@@ -18,7 +18,9 @@ Uniform Sampler Heuristics"), working on any segmented cloud.
   sampled one). The face the object rests on is never seen (the cameras look down at the
   table), so it is the unseen face at the bottom: a side plane put down is a 90 degree
   turn, the top plane (opposite the resting face) a 180 degree flip about the grasp axis
-  (drawn with weight ``flip_weight`` against 1 for each side plane). The plane put down and
+  (drawn with weight ``flip_weight`` against 1 for each side plane); a grasp-reorient may
+  also keep the face that is down (``keep_weight``): a lift and re-place with a yaw, the way
+  to a symmetric object's opposite-face goal when a later step finishes it. The plane put down and
   its opposite are dropped, and points below a height threshold; antipodal point pairs are
   sampled on what remains (either side pair alike with ``grasp_axis_power`` 0), palms
   aligned to the normals, each with an in-plane angle from ``palm_angles`` equal steps of
@@ -58,6 +60,7 @@ _SETTINGS = {
     "grasp_attempts": 60,  # antipodal pairs tried per proposal
     "grasp_axis_power": 0.0,  # grasp axis drawn with weight |axis . y|^power (0: either pair alike)
     "flip_weight": 1.0,  # grasp-reorient: weight of the 180 degree flip against 1 per side face
+    "keep_weight": 1.0,  # grasp-reorient: weight of keeping the face that is down (a lift and re-place)
     "antipodal_line_dist": 0.01,
     "palm_angles": 24,  # in-plane palm angles tried per contact pair, equal steps of the full circle
     "palm_clearance": 0.005,  # m, lowest palm corner above the surface at start and goal
@@ -207,7 +210,7 @@ class HeuristicSampler(Sampler):
         surf_name = ctx.target_surface or cloud.surface or "table"
         surf = self._surface(ctx, surf_name)
         target_pts = ctx.surface_points.get(surf_name)
-        R, flip = None, False  # a flip's rotation, drawn about its grasp axis
+        R, flip, keep = None, False, False  # a flip's rotation, drawn about its grasp axis
         if ctx.fixed_subgoal is not None:
             T_o = ctx.fixed_subgoal
             down = transform_vectors(T_o, np.array([pl.normal for pl in planes]))
@@ -223,10 +226,10 @@ class HeuristicSampler(Sampler):
                 # keep the face that is down now, move it onto another surface
                 k = int(np.argmin([pl.normal[2] for pl in planes]))
             else:
-                k = self._face_to_put_down(planes, rng)
+                k, keep = self._face_to_put_down(planes, rng, keep_ok=skill.name == "grasp_reorient")
                 if k is None:
                     return None
-            flip = planes[k].normal[2] > _UP
+            flip = not keep and planes[k].normal[2] > _UP
             if flip:  # half a turn about a grasp axis: draw the axis (a side pair) first
                 sides = [a for a in range(len(planes)) if abs(planes[a].normal[2]) <= _UP
                          and opposite_plane(planes, a) is not None]
@@ -235,7 +238,10 @@ class HeuristicSampler(Sampler):
                 w = np.array([abs(planes[a].normal[1]) ** s["grasp_axis_power"] + 1e-3 for a in sides])
                 flip_axis = sides[rng.choice(len(sides), p=w / w.sum())]
                 R = rotation_about(planes[flip_axis].normal, np.pi)
-            T_o = self._register_plane(pts, planes[k], surf, target_pts, cloud, ctx, R=R)
+            if keep:  # the top stays up: no plane to register onto the surface
+                T_o = self._register_plane(pts, planes[k], surf, None, cloud, ctx, R=np.eye(3))
+            else:
+                T_o = self._register_plane(pts, planes[k], surf, target_pts, cloud, ctx, R=R)
             if T_o is None:
                 return None
         # contacts: drop the registration plane, its opposite and low points; antipodal
@@ -283,21 +289,27 @@ class HeuristicSampler(Sampler):
                     T_pc[arm] = make_transform(palm_frame(nrm, fronts[ok[0]]), p)
             if len(T_pc) == 2:
                 return SkillParams(T_o=T_o, T_pc=T_pc, target_surface=surf_name,
-                                   info={"plane": k, "turn_deg": 180 if flip else 90})
+                                   info={"plane": k, "turn_deg": 0 if keep else 180 if flip else 90})
         return None
 
-    def _face_to_put_down(self, planes: list[Plane], rng: np.random.Generator) -> int | None:
-        """A plane of the cloud to put face down: a side plane (a 90 degree turn, weight 1
-        each) or the top one (a flip, ``flip_weight``). The face the object rests on is not
-        a choice: no camera sees it, and a plane facing down (a cloud that shows it) is
-        skipped too."""
-        choices = [i for i, pl in enumerate(planes) if pl.normal[2] >= -_UP]
-        if not choices:
-            return None
-        w = np.array([self.settings["flip_weight"] if planes[i].normal[2] > _UP else 1.0 for i in choices])
-        if w.sum() <= 0:
-            return None
-        return int(choices[rng.choice(len(choices), p=w / w.sum())])
+    def _face_to_put_down(self, planes: list[Plane], rng: np.random.Generator,
+                          keep_ok: bool = False) -> tuple[int | None, bool]:
+        """A plane of the cloud to put face down, and whether the turn keeps the face that is
+        down: a side plane (a 90 degree turn, weight 1 each), the top one (a flip,
+        ``flip_weight``) or, where ``keep_ok``, no turn (``keep_weight``; returned as the top
+        plane with ``True``, so the grasp stays off the top and bottom). The face the object
+        rests on is not a choice: no camera sees it, and a plane facing down (a cloud that
+        shows it) is skipped too."""
+        choices = [(i, False) for i, pl in enumerate(planes) if pl.normal[2] >= -_UP]
+        w = [self.settings["flip_weight"] if planes[i].normal[2] > _UP else 1.0 for i, _ in choices]
+        tops = [i for i, _ in choices if planes[i].normal[2] > _UP]
+        if keep_ok and tops:
+            choices.append((tops[0], True))
+            w.append(self.settings["keep_weight"])
+        w = np.asarray(w, float)
+        if not choices or w.sum() <= 0:
+            return None, False
+        return choices[rng.choice(len(choices), p=w / w.sum())]
 
     def _register_plane(self, pts, plane: Plane, surf, target_pts, cloud: CloudState, ctx: SampleContext,
                         R: np.ndarray | None = None):

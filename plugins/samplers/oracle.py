@@ -26,7 +26,9 @@ Per skill (``n`` independent proposals per call):
 * ``grasp_reorient``: a grasp axis through either pair of side faces (weighted by
   ``|axis . y|^grasp_axis_power``; 0, the default, weighs both alike), a turn about it
   putting another face down: +-90 degrees, or with probability ``flip_prob`` a 180 degree
-  flip that puts the top face down; a random yaw and a place position in
+  flip that puts the top face down, or with probability ``keep_prob`` none (the face that
+  is down stays down: a lift and re-place, which a later step that needs the opposite face
+  of a symmetric object can use in place of a flip); a random yaw and a place position in
   ``place_region``. The palms go on antipodal points of the two faces (left palm on the
   +y face, offsets up to ``grasp_inset`` of the half sizes). Each palm's in-plane angle
   (its front's direction in the face) is drawn from ``palm_angles`` equal steps of the
@@ -64,7 +66,8 @@ _SETTINGS: dict[str, Any] = {
     "edge_margin": 0.06,  # m, the moved centre stays this far inside its surface
     "contact_inset": 0.35,  # contact offsets from a face's centre, fraction of its half size
     "grasp_axis_power": 0.0,  # grasp axis choice weighted by |axis . y|^power (0: either side axis)
-    "flip_prob": 0.25,  # grasp-reorient: share of 180 degree flips among the turns
+    "flip_prob": 0.15,  # grasp-reorient: share of 180 degree flips among the turns
+    "keep_prob": 0.10,  # grasp-reorient: share of turns that keep the face that is down
     "palm_angles": 24,  # grasps: in-plane palm angles tried, equal steps of the full circle
     "reach_check": True,  # grasps: keep angles whose tip poses the arm reaches (IK, collisions)
     "grasp_inset": 0.7,  # the same for grasp-reorient contacts (drawn until the palms clear the surface)
@@ -274,9 +277,11 @@ class OracleSampler(Sampler):
     def _grasp_subgoal(self, box: _Box, axis: int, reorient: bool, surf, rng, ctx: SampleContext,
                        new_surface: bool) -> np.ndarray | None:
         s = self.settings
-        if reorient and rng.uniform() < s["flip_prob"]:  # half a turn about the grasp axis
+        u = rng.uniform() if reorient else 1.0
+        keep = reorient and s["flip_prob"] <= u < s["flip_prob"] + s["keep_prob"]
+        if reorient and u < s["flip_prob"]:  # half a turn about the grasp axis
             R_rel = rotation_about(box.R[:, axis], np.pi)
-        elif reorient:  # a quarter turn about the grasp axis puts the third axis' face down
+        elif reorient and not keep:  # a quarter turn about the grasp axis puts the third axis' face down
             third = 3 - box.up_axis() - axis
             down_face = float(rng.choice([-1.0, 1.0])) * box.R[:, third]
             R_rel = rotation_between(down_face, np.array([0.0, 0.0, -1.0]))

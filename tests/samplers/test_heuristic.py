@@ -137,9 +137,28 @@ def test_a_quarter_turn_puts_a_side_face_down_and_every_side_is_proposed():
         d = face_put_down(p.T_o)
         if p.info["turn_deg"] == 90:
             assert abs(d[2]) < 0.2, "a 90 degree turn must put a side face down"
-        assert d[2] < 0.8, "the face the object rests on stays down: no reorientation"
-        downs.add(tuple(np.round(d[:2], 1)))
+            downs.add(tuple(np.round(d[:2], 1)))
+        assert d[2] < 0.8, "the top face is put down only by a flip"
     assert len(downs) == 4  # each of the four side faces
+
+
+def test_a_turn_may_keep_the_face_that_is_down():
+    """A lift and re-place: what a later step needs when a symmetric object's goal asks for the
+    opposite face (its flip-equivalent pose keeps the face down, turned about the vertical)."""
+    skill = FakeSkill("grasp_reorient", ("left", "right"), "SE3")
+    pts = seen_cloud((0.06, 0.08, 0.07))
+    out = HeuristicSampler(keep_weight=100.0).sample(state(pts), skill, ctx(7), 12)
+    keeps = [p for p in out if p.info["turn_deg"] == 0]
+    assert len(keeps) >= 10
+    for p in keeps:
+        np.testing.assert_allclose(face_put_down(p.T_o), [0, 0, -1], atol=0.05)
+        assert abs(p.T_o[2, 3]) < 0.01  # the bottom stays on the table
+        for T in p.T_pc.values():
+            assert abs(T[2, 1]) < 0.2  # palms on side faces, not the top
+    none = HeuristicSampler(keep_weight=0.0).sample(state(pts), skill, ctx(7), 20)
+    assert none and all(p.info["turn_deg"] != 0 for p in none)
+    pick = HeuristicSampler(keep_weight=100.0).sample(state(pts), FakeSkill("pick_place", ("left", "right"), "SE3"), ctx(7), 5)
+    assert all(p.info["turn_deg"] != 0 for p in pick)  # only grasp-reorient offers it
 
 
 def test_a_flip_puts_the_top_face_down_about_the_grasp_axis():
