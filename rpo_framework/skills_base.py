@@ -32,7 +32,9 @@ frame transform of the object) is realised by moving every palm in contact by th
 
 Contact refinement (paper appendix): before anything else each ``T_pc`` is moved along its
 normal to the dense-cloud point nearest to that line (:func:`refine_contact`, the rule of
-:func:`rpo_framework.geometry.nearest_along_ray`), orientation unchanged.
+:func:`rpo_framework.geometry.nearest_along_ray`), orientation unchanged; its depth along
+the normal is the median of the cloud points within ``refine_surface_radius`` of that
+point, so that depth noise does not put the contact off the face.
 
 ``feasible`` runs the two-stage FeasibleMotion of :mod:`rpo_framework.feasibility` on the
 sparse Cartesian motion (waypoints ``check_step`` / ``check_angle_deg`` apart);
@@ -119,6 +121,7 @@ COMMON_SETTINGS: dict[str, Any] = {
     "refine_contacts": True,  # contact refinement along the palm normal on the dense cloud
     "refine_max_dist": 0.03,  # m searched either side of T_pc along the normal
     "refine_max_offset": 0.01,  # m: no cloud point this close to the searched line, no refinement
+    "refine_surface_radius": 0.01,  # m: the depth is the median of the cloud points this near (0: the point's own)
     "monitor_dt": 0.25,  # s between contact checks while manipulating
     "success_cm": 3.0,
     "success_deg": 20.0,
@@ -256,12 +259,18 @@ _TREES = _CloudTrees()
 
 
 def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, step: float = 0.001,
-                   max_offset: float = 0.01) -> np.ndarray:
+                   max_offset: float = 0.01, surface_radius: float = 0.0) -> np.ndarray:
     """Paper appendix, "Contact Pose Refinement": search the line through ``T_pc`` along the
     palm normal (``max_dist`` either side, every ``step``) for the dense-cloud point closest
     to it and move the contact position there; the orientation is unchanged. When no cloud
     point comes within ``max_offset`` of the searched line the contact is left as it is
     (there is no surface along the normal to refine onto).
+
+    With ``surface_radius`` > 0 the depth along the normal is the median over the cloud
+    points within that distance of the found one, not the found point's own: with depth
+    noise the point nearest the line is off the surface by the noise (a few millimetres,
+    towards the camera as often as away), which a grasp's press cannot make up; on a
+    noise-free face every neighbour has the found point's depth and nothing changes.
 
     Same rule as :func:`rpo_framework.geometry.nearest_along_ray`, with the KD-tree cached
     per observed object."""
@@ -277,6 +286,10 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     best = int(np.argmin(dist))
     if dist[best] <= max_offset:
         out[:3, 3] = P[idx[best]]
+        if surface_radius > 0:
+            near = tree.query_ball_point(tree.data[idx[best]], surface_radius)
+            t = (P[near] - P[idx[best]]) @ direction
+            out[:3, 3] += float(np.median(t)) * direction
     return out
 
 
@@ -357,7 +370,8 @@ class PalmSkill(Skill):
                 return f"contact pose of {arm} is not a finite 4x4 transform"
             if self.settings["refine_contacts"]:
                 T = refine_contact(T, cloud, self.settings["refine_max_dist"],
-                                   max_offset=self.settings["refine_max_offset"])
+                                   max_offset=self.settings["refine_max_offset"],
+                                   surface_radius=self.settings["refine_surface_radius"])
             out[arm] = T
         return out
 

@@ -255,6 +255,24 @@ def test_contact_refinement_moves_along_the_normal_only():
     np.testing.assert_allclose(refine_contact(M @ T, moved)[:3, 3], (M @ R)[:3, 3], atol=0.003)  # grid ties
 
 
+def test_contact_refinement_takes_the_surface_depth_of_a_noisy_cloud():
+    """With depth noise the cloud point nearest the normal line is off the face by the noise;
+    the median depth of its neighbours is on it. On a noise-free face both rules agree."""
+    T_box = make_transform(p=[0.4, 0.0, 0.125])
+    clean = box_surface_points(T_box, np.array([0.06, 0.06, 0.05]), 0.002)
+    T = make_transform(_frame([0, 0, 1], [1, 0, 0]), [0.401, 0.0005, 0.165])
+    np.testing.assert_array_equal(refine_contact(T, _cloud(clean), surface_radius=0.01),
+                                  refine_contact(T, _cloud(clean)))
+    rng = np.random.default_rng(0)
+    errors = {0.0: [], 0.01: []}
+    for k in range(20):
+        noisy = clean + rng.normal(0.0, 0.003, clean.shape)
+        cloud = CloudState(points=noisy, points_ds=noisy[:100], T_from_root=np.eye(4), root_id=200 + k, surface="table")
+        for r in errors:
+            errors[r].append(abs(refine_contact(T, cloud, surface_radius=r)[2, 3] - 0.15))
+    assert np.mean(errors[0.01]) < 0.001 < np.mean(errors[0.0])
+
+
 def test_interpolation_about_the_object():
     c = np.array([0.4, 0.1, 0.13])
     T_o = make_transform(rotation_about([0, 0, 1], 0.8), [0.05, -0.02, 0.0]) @ make_transform(p=-c) @ \
