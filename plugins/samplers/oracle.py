@@ -67,7 +67,7 @@ _SETTINGS: dict[str, Any] = {
     "contact_inset": 0.35,  # contact offsets from a face's centre, fraction of its half size
     "grasp_axis_power": 0.0,  # grasp axis choice weighted by |axis . y|^power (0: either side axis)
     "flip_prob": 0.15,  # grasp-reorient: share of 180 degree flips among the turns
-    "keep_prob": 0.10,  # grasp-reorient: share of turns that keep the face that is down
+    "keep_prob": 0.05,  # grasp-reorient: share of turns that keep the face that is down
     "palm_angles": 24,  # grasps: in-plane palm angles tried, equal steps of the full circle
     "reach_check": True,  # grasps: keep angles whose tip poses the arm reaches (IK, collisions)
     "grasp_inset": 0.7,  # the same for grasp-reorient contacts (drawn until the palms clear the surface)
@@ -255,6 +255,9 @@ class OracleSampler(Sampler):
         target = ctx.target_surface or here
         surf_from, surf_to = self._surface(ctx, here), self._surface(ctx, target)
         up = box.up_axis()
+        # the kind of turn is drawn once per proposal, not once per attempt: redrawing it when a
+        # turn's contacts fail would favour the turns whose palms clear the surface most easily
+        turn = self._turn_kind(rng) if reorient and ctx.fixed_subgoal is None else "none"
         for _ in range(s["attempts"]):
             if ctx.fixed_subgoal is not None:
                 T_o = np.asarray(ctx.fixed_subgoal, float)
@@ -266,22 +269,28 @@ class OracleSampler(Sampler):
                 horiz = [a for a in range(3) if a != up]
                 w = np.array([abs(box.R[1, a]) for a in horiz]) ** s["grasp_axis_power"] + 1e-3
                 axis = horiz[rng.choice(2, p=w / w.sum())]
-                T_o = self._grasp_subgoal(box, axis, reorient, surf_to, rng, ctx, here != target)
+                T_o = self._grasp_subgoal(box, axis, turn, reorient, surf_to, rng, here != target)
                 if T_o is None:
                     continue
             params = self._grasp_contacts(box, axis, T_o, cloud, surf_from, surf_to, rng, reorient, ctx)
             if params is not None:
+                if reorient:
+                    params.info["turn"] = turn if ctx.fixed_subgoal is None else "fixed"
                 return params
         return None
 
-    def _grasp_subgoal(self, box: _Box, axis: int, reorient: bool, surf, rng, ctx: SampleContext,
+    def _turn_kind(self, rng) -> str:
+        """``"flip"`` (``flip_prob``), ``"keep"`` (``keep_prob``) or ``"quarter"``."""
+        u = rng.uniform()
+        s = self.settings
+        return "flip" if u < s["flip_prob"] else "keep" if u < s["flip_prob"] + s["keep_prob"] else "quarter"
+
+    def _grasp_subgoal(self, box: _Box, axis: int, turn: str, reorient: bool, surf, rng,
                        new_surface: bool) -> np.ndarray | None:
         s = self.settings
-        u = rng.uniform() if reorient else 1.0
-        keep = reorient and s["flip_prob"] <= u < s["flip_prob"] + s["keep_prob"]
-        if reorient and u < s["flip_prob"]:  # half a turn about the grasp axis
+        if turn == "flip":  # half a turn about the grasp axis
             R_rel = rotation_about(box.R[:, axis], np.pi)
-        elif reorient and not keep:  # a quarter turn about the grasp axis puts the third axis' face down
+        elif turn == "quarter":  # a quarter turn about the grasp axis puts the third axis' face down
             third = 3 - box.up_axis() - axis
             down_face = float(rng.choice([-1.0, 1.0])) * box.R[:, third]
             R_rel = rotation_between(down_face, np.array([0.0, 0.0, -1.0]))

@@ -56,7 +56,8 @@ def test_grasp_turns_may_keep_the_face_that_is_down():
     out = OracleSampler(flip_prob=0.0, keep_prob=0.5).sample(state(pts), GRASP, ctx(3), 120)
     downs = np.array([p.T_o[:3, :3].T @ [0, 0, -1.0] for p in out])
     kept = downs[:, 2] < -0.99  # the face that was down is down again (a lift, a yaw, a re-place)
-    assert 30 < kept.sum() < 90 and np.all(np.abs(downs[~kept, 2]) < 0.05)  # the rest: quarter turns
+    assert 40 < kept.sum() < 80 and np.all(np.abs(downs[~kept, 2]) < 0.05)  # the rest: quarter turns
+    assert [p.info["turn"] == "keep" for p in out] == list(kept)
     for p in np.asarray(out, dtype=object)[kept]:
         np.testing.assert_allclose(transform_points(p.T_o, pts)[:, 2].min(), pts[:, 2].min(), atol=2e-3)
     none = OracleSampler(flip_prob=0.0, keep_prob=0.0).sample(state(pts), GRASP, ctx(3), 40)
