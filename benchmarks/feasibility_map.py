@@ -134,8 +134,7 @@ def main(argv=None) -> int:
                 try:
                     backend.build_scene(task)
                     obs = backend.observe()
-                    cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds,
-                                       T_from_root=np.eye(4), root_id=k, surface="table")
+                    cloud = CloudState.from_observation(obs, root_id=k, surface="table")
                     surfaces = backend.surfaces()
                     start = backend.snapshot()
                     T_obj = backend.object_pose()

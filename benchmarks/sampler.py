@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     import torch
 
     from rpo_framework.evaluation.single_step import problems
-    from rpo_framework.evaluation.trial import single_skill_task, skill_scene
+    from rpo_framework.trial import single_skill_task, skill_scene
     from rpo_framework.learning import default_models_dir, default_run_dir
     from rpo_framework.learning.checkpoint import save_checkpoint
     from rpo_framework.learning.models import build_model

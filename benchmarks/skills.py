@@ -22,6 +22,7 @@ feasibility check and of one execution.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
 from pathlib import Path
@@ -67,6 +68,7 @@ def main(argv=None) -> int:
 
     from rpo_framework.interfaces import CloudState, SampleContext
     from rpo_framework.registry import get_registry
+    from rpo_framework.trial import attempt
 
     reg = get_registry()
     skills = [s.strip() for s in a.skills.split(",") if s.strip()]
@@ -92,32 +94,24 @@ def main(argv=None) -> int:
             try:
                 backend.build_scene(task)
                 obs = backend.observe()
-                cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
-                                   root_id=1000 * i + j, surface="table")
+                cloud = CloudState.from_observation(obs, root_id=1000 * i + j, surface="table")
                 surfaces = backend.surfaces()
                 start = backend.snapshot()
                 for name in skills:
                     sk, st = skill_objs[name], stats[name]
                     ctx = SampleContext(step=0, last=False, rng=rng, surfaces=surfaces,
                                         surface_points=obs.surface_points, backend=backend)
-                    proposals = sampler.sample(cloud, sk, ctx, a.samples)
+                    trial = attempt(sk, sampler, cloud, backend, ctx, a.samples, executions=a.executions,
+                                    check_all=True, before_execution=functools.partial(backend.restore, start))
                     st["samples"] += a.samples
-                    feasible = []
-                    for p in proposals:
-                        ts = time.perf_counter()
-                        f = sk.feasible(p, cloud, backend)
-                        st["t_check"].append(time.perf_counter() - ts)
-                        if f.ok:
-                            feasible.append((p, f))
-                        else:
-                            st["modes"][f.mode.value] = st["modes"].get(f.mode.value, 0) + 1
-                    st["modes"]["no_sample"] = st["modes"].get("no_sample", 0) + a.samples - len(proposals)
-                    st["feasible"] += len(feasible)
-                    for p, f in feasible[: a.executions]:
-                        backend.restore(start)
-                        ts = time.perf_counter()
-                        res = sk.execute(p, cloud, backend, f)
-                        st["t_exec"].append(time.perf_counter() - ts)
+                    st["t_check"].extend(c.seconds for c in trial.checks)
+                    for mode, count in trial.failures.items():
+                        st["modes"][mode] = st["modes"].get(mode, 0) + count
+                    st["modes"]["no_sample"] = st["modes"].get("no_sample", 0) + trial.missing
+                    st["feasible"] += len(trial.feasible)
+                    for ex in trial.executions:
+                        res = ex.result
+                        st["t_exec"].append(ex.seconds)
                         st["exec"] += 1
                         st["ok"] += int(res.ok)
                         st["contact"] += int(res.contact_kept)

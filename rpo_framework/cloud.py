@@ -447,8 +447,7 @@ class CloudSession(Session):
         seen = self.backend.observe()  # the task's surfaces as the cameras see them
         obs = cloud_observation(self.cloud, seen.surface_points, self.task.perception.n_points,
                                 np.random.default_rng([self.seed, 0]))
-        root = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
-                          root_id=root_id, surface=surface or self.cloud.surface)
+        root = CloudState.from_observation(obs, root_id=root_id, surface=surface or self.cloud.surface)
         return obs, root
 
     def execute(self, plan: Any, on_step: Any = None, progress: Any = None) -> list:

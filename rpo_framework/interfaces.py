@@ -84,6 +84,14 @@ class CloudState:
     root_id: int = 0
     surface: str | None = None  # surface the object is believed to rest on
 
+    @classmethod
+    def from_observation(cls, observation: "Observation", root_id: int = 0, surface: str | None = None) -> "CloudState":
+        """The root of a search: the observed object cloud (dense and downsampled) as it is,
+        ``T_from_root`` the identity. ``root_id`` names the observed object for per-object
+        caches (see :meth:`root_key`); ``surface`` is where it is believed to rest."""
+        return cls(points=observation.object_points, points_ds=observation.object_points_ds, T_from_root=np.eye(4),
+                   root_id=root_id, surface=surface)
+
     def root_key(self) -> tuple:
         """Identifies the observed (root) cloud this node's cloud was moved from: ``root_id``,
         the point count and three of the root cloud's points (two observations that share an

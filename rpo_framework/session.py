@@ -113,8 +113,7 @@ class Session:
     def observe_root(self, surface: str | None = None, root_id: int = 0) -> tuple[Observation, CloudState]:
         obs = self.backend.observe()
         surface = surface or getattr(self.task.object.start, "surface", None)
-        root = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
-                          root_id=root_id, surface=surface)
+        root = CloudState.from_observation(obs, root_id=root_id, surface=surface)
         return obs, root
 
     def plan(self, progress: Callable[[dict], None] | None = None) -> tuple[Plan, Observation, np.ndarray]:

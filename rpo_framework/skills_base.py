@@ -54,13 +54,13 @@ in :attr:`PalmSkill.arms`.
 from __future__ import annotations
 
 import abc
-import collections
 import time
 from typing import Any, ClassVar
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .cloud_cache import RootCache
 from .errors import RpoError
 from .feasibility import (EXEC_JUMP, CartesianMotion, FeasibilitySettings, MotionSegment, check_motion, palm_name)
 from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotation_about, slerp_rotations,
@@ -68,6 +68,7 @@ from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotat
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import interpolate_path
+from .trial import SUCCESS_CM, SUCCESS_DEG
 
 __all__ = [
     "COMMON_SETTINGS",
@@ -120,8 +121,8 @@ COMMON_SETTINGS: dict[str, Any] = {
     "refine_max_dist": 0.03,  # m searched either side of T_pc along the normal
     "refine_max_offset": 0.01,  # m: no cloud point this close to the searched line, no refinement
     "monitor_dt": 0.25,  # s between contact checks while manipulating
-    "success_cm": 3.0,
-    "success_deg": 20.0,
+    "success_cm": SUCCESS_CM,
+    "success_deg": SUCCESS_DEG,
     "max_tilt_deg": 5.0,  # planar skills: largest out-of-plane rotation of T_o accepted
     "max_lift": 0.01,  # m, planar skills: largest vertical motion of T_o accepted
 }
@@ -228,31 +229,9 @@ def _travel_from_description(arm: str) -> float:
 # ---------------------------------------------------------------------- contact refinement
 
 
-class _CloudTrees:
-    """KD-trees of dense clouds, kept per observed object (in its root frame) so that
-    refining contacts on a moved node cloud does not rebuild the tree."""
-
-    def __init__(self, size: int = 8):
-        self._trees: collections.OrderedDict = collections.OrderedDict()
-        self.size = size
-
-    def tree(self, cloud: CloudState) -> tuple[cKDTree, np.ndarray]:
-        """The tree over the root-frame points and the node-to-root transform."""
-        T_inv = invert(cloud.T_from_root)
-        P = cloud.points
-        key = cloud.root_key()
-        hit = self._trees.get(key)
-        if hit is None:
-            hit = cKDTree(transform_points(T_inv, P))
-            self._trees[key] = hit
-            while len(self._trees) > self.size:
-                self._trees.popitem(last=False)
-        else:
-            self._trees.move_to_end(key)
-        return hit, T_inv
-
-
-_TREES = _CloudTrees()
+#: KD-trees of dense clouds, kept per observed object (in its root frame) so that refining
+#: contacts on a moved node cloud does not rebuild the tree.
+_TREES: RootCache[cKDTree] = RootCache(8)
 
 
 def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, step: float = 0.001,
@@ -268,7 +247,7 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     P = cloud.points
     if P is None or len(P) == 0:
         return np.array(T_pc, float)
-    tree, T_inv = _TREES.tree(cloud)
+    tree, T_inv = _TREES.get(cloud, cKDTree), invert(cloud.T_from_root)
     t = np.arange(-max_dist, max_dist + step / 2, step)
     origin, direction = T_pc[:3, 3], -T_pc[:3, 1]
     samples = transform_points(T_inv, origin + t[:, None] * direction)

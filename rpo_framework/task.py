@@ -33,6 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .errors import RpoError
 from .geometry import make_transform, rpy_to_matrix, invert
+from .trial import SUCCESS_CM, SUCCESS_DEG
 
 #: World geometry of the YuMi's table (robot description: top at z = 0.1).
 TABLE_TOP_Z = 0.1
@@ -534,8 +535,8 @@ class VideoSettings(_Model):
 
 
 class ExecutionSettings(_Model):
-    success_cm: float = Field(3.0, gt=0, le=100)
-    success_deg: float = Field(20.0, gt=0, le=180)
+    success_cm: float = Field(SUCCESS_CM, gt=0, le=100)
+    success_deg: float = Field(SUCCESS_DEG, gt=0, le=180)
     #: Before each step after the first, look again; when the object is further than
     #: replan_cm / replan_deg from where the plan expects it, plan the rest anew.
     replan: bool = True

@@ -39,8 +39,9 @@ from __future__ import annotations
 import numpy as np
 
 from rpo_framework import hookimpl
+from rpo_framework.cloud_cache import RootCache
 from rpo_framework.errors import RpoError
-from rpo_framework.geometry import (ObjectSurface, icp, invert, make_transform, object_surface,
+from rpo_framework.geometry import (ObjectSurface, icp, make_transform, object_surface,
                                     rotation_about, rotation_between, transform_points, transform_vectors)
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
@@ -106,19 +107,12 @@ class HeuristicSampler(Sampler):
         if self.settings["pull_target"] not in ("absolute", "relative"):
             raise RpoError(f"heuristic sampler: pull_target must be 'absolute' or 'relative', "
                            f"got {self.settings['pull_target']!r}")
-        self._models: dict[tuple, ObjectSurface] = {}
+        self._models: RootCache[ObjectSurface] = RootCache(8)  # one per observed object: the latest few
 
     # ---------------------------------------------------------------------- per-object model
 
     def _model(self, cloud: CloudState) -> ObjectSurface:
-        key = cloud.root_key()
-        m = self._models.get(key)
-        if m is None:
-            m = object_surface(transform_points(invert(cloud.T_from_root), cloud.points), self.settings["plane_fit_min"])
-            self._models[key] = m
-            while len(self._models) > 8:  # one per observed object: keep the latest few
-                self._models.pop(next(iter(self._models)))
-        return m
+        return self._models.get(cloud, lambda root_points: object_surface(root_points, self.settings["plane_fit_min"]))
 
     # ---------------------------------------------------------------------------- sampling
 

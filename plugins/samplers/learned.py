@@ -109,6 +109,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from rpo_framework import hookimpl
+from rpo_framework.cloud_cache import RootCache
 from rpo_framework.datagen.format import MASK_THRESHOLD
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import (as_registration_target, centered_features, downsample_uniform, from_pose7, icp, invert,
@@ -223,7 +224,7 @@ class _CVAESampler(Sampler):
             raise RpoError(f"{self.name} sampler: checkpoints must be a folder or a mapping skill -> path")
         super().__init__(**merged)
         self._models: dict[str, tuple[Any, dict[str, Any]]] = {}
-        self._surfaces: dict[tuple, Any] = {}
+        self._surfaces: RootCache[Any] = RootCache(1)  # the planner works on one observed object at a time
 
     # ------------------------------------------------------------------------- models
 
@@ -361,12 +362,7 @@ class _CVAESampler(Sampler):
 
     def _surface(self, cloud: CloudState):
         """The object's surface model in its root frame (cached per observed object)."""
-        key = cloud.root_key()
-        surf = self._surfaces.get(key)
-        if surf is None:
-            surf = object_surface(transform_points(invert(cloud.T_from_root), cloud.points))
-            self._surfaces = {key: surf}  # the planner works on one observed object at a time
-        return surf
+        return self._surfaces.get(cloud, object_surface)
 
     def _align_contacts(self, T_pc: np.ndarray, cloud: CloudState) -> np.ndarray:
         """Turn each palm of ``T_pc`` (n, A, 4, 4) flat onto the face its normal line meets

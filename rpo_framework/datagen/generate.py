@@ -29,8 +29,8 @@ import numpy as np
 
 from .. import __version__
 from ..errors import RpoError
-from ..geometry import FACE_DOWN_RPY, invert, pose_error, transform_points
-from ..interfaces import CloudState, SampleContext
+from ..geometry import FACE_DOWN_RPY, transform_points
+from ..trial import SUCCESS_CM, SUCCESS_DEG, SkillScene, TrialResult
 from .format import MASK_THRESHOLD, Sample, read_manifest, sha256_of, shard_bytes, write_bytes, write_manifest
 
 #: Side lengths (m) of the random training cuboids (the default of ``--size-range``).
@@ -51,7 +51,6 @@ PROPOSALS_PER_ATTEMPT = {"grasp_reorient": 20}
 #: attempt builds a new scene; the object is measured after it settles, the palms backed
 #: off) and transit moves run at 2 rad/s, which only shortens the free-space motion.
 SKILL_SETTINGS = {"return_home": False, "transit_speed": 2.0}
-SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
 
 #: Ray executor: how often a shard is retried when its worker process dies (or its node
 #: is lost) or it raises one of :data:`RAY_RETRY_EXCEPTIONS`; other errors are not
@@ -121,61 +120,52 @@ def contact_mask(points: np.ndarray, T_o: np.ndarray, surface_top_z: float, thre
 def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, backend_name: str = "pybullet",
             max_proposals: int | None = None, size_range: tuple[float, float] = SIZE_RANGE,
             oracle_settings: dict[str, Any] | None = None) -> tuple[Sample | None, ShardStats]:
-    """One attempt: random start pose, oracle proposals, FeasibleMotion, execution, label."""
+    """One attempt: random start pose, oracle proposals, FeasibleMotion, execution
+    (:func:`rpo_framework.trial.attempt`), then the label of a sample that reached its
+    subgoal with contact kept."""
     from ..registry import get_registry
     from ..task import parse_task
+    from ..trial import attempt as skill_trial
+    from ..trial import skill_scene
 
     reg = registry or get_registry()
     if max_proposals is None:
         max_proposals = PROPOSALS_PER_ATTEMPT.get(skill_name, 10)
     rng = np.random.default_rng(seed)
-    stats = ShardStats(attempts=1)
     task = parse_task({**_task_dict(skill_name, object_id, rng, size_range), "backend": backend_name})
-    backend = reg.create("backend", task.backend, **task.backend_settings)
-    try:
-        backend.build_scene(task)
-        backend.reset(seed)
+    with skill_scene(task, seed, registry=reg, root_id=object_id) as scene:
         skill = reg.create("skill", skill_name, **SKILL_SETTINGS)
         oracle = reg.create("sampler", "oracle", **dict(oracle_settings or {}))
-        obs = backend.observe()
-        cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
-                           root_id=object_id, surface="table")
-        ctx = SampleContext(step=0, last=False, rng=rng, surfaces={s.name: s for s in task.surfaces},
-                            surface_points=obs.surface_points, target_surface="table", backend=backend)
-        proposals = oracle.sample(cloud, skill, ctx, max_proposals)
-        for params in proposals:
-            stats.proposals += 1
-            feas = skill.feasible(params, cloud, backend)
-            if not feas.ok:
-                key = feas.mode.value if feas.mode else "infeasible"
-                stats.failures[key] = stats.failures.get(key, 0) + 1
-                continue
-            stats.feasible += 1
-            before = backend.object_pose()
-            result = skill.execute(params, cloud, backend, feas)
-            stats.executed += 1
-            after = backend.object_pose()
-            achieved = after @ invert(before)
-            cm, deg = pose_error(achieved @ before, params.T_o @ before)
-            if not (result.contact_kept and cm <= SUCCESS_CM and deg <= SUCCESS_DEG):
-                stats.failures["execution"] = stats.failures.get("execution", 0) + 1
-                return None, stats
-            stats.succeeded += 1
-            surf = task.surface(params.target_surface or "table")
-            mask = contact_mask(obs.object_points_ds, achieved, surf.top_z)
-            if not mask.any():
-                stats.failures["empty_mask"] = stats.failures.get("empty_mask", 0) + 1
-                return None, stats
-            stats.kept += 1
-            sample = Sample(points=obs.object_points, points_ds=obs.object_points_ds, T_o=achieved,
-                            T_o_requested=params.T_o, T_pc=dict(params.T_pc), mask=mask,
-                            surface_points=obs.surface_points[surf.name], object_id=object_id,
-                            object_size=np.asarray(task.object.shape.size), seed=seed,
-                            info={"error_cm": cm, "error_deg": deg})
-            return sample, stats
+        trial = skill_trial(skill, oracle, scene.cloud, scene.backend, scene.context(rng), max_proposals)
+    return _label(trial, scene, object_id, seed)
+
+
+def _label(trial: TrialResult, scene: SkillScene, object_id: int, seed: int) -> tuple[Sample | None, ShardStats]:
+    """The attempt's statistics, and its sample when the execution reached the subgoal
+    with contact kept and some points end on the surface (the label ``mask``)."""
+    stats = ShardStats(attempts=1, proposals=len(trial.checks), feasible=len(trial.feasible),
+                       executed=len(trial.executions), failures=trial.failures)
+    ex = trial.execution
+    if ex is None:
         return None, stats
-    finally:
-        backend.close()
+    cm, deg = ex.error
+    if not (ex.result.contact_kept and cm <= SUCCESS_CM and deg <= SUCCESS_DEG):
+        stats.failures["execution"] = stats.failures.get("execution", 0) + 1
+        return None, stats
+    stats.succeeded += 1
+    task, obs, params, achieved = scene.task, scene.observation, ex.params, ex.achieved
+    surf = task.surface(params.target_surface or "table")
+    mask = contact_mask(obs.object_points_ds, achieved, surf.top_z)
+    if not mask.any():
+        stats.failures["empty_mask"] = stats.failures.get("empty_mask", 0) + 1
+        return None, stats
+    stats.kept += 1
+    sample = Sample(points=obs.object_points, points_ds=obs.object_points_ds, T_o=achieved,
+                    T_o_requested=params.T_o, T_pc=dict(params.T_pc), mask=mask,
+                    surface_points=obs.surface_points[surf.name], object_id=object_id,
+                    object_size=np.asarray(task.object.shape.size), seed=seed,
+                    info={"error_cm": cm, "error_deg": deg})
+    return sample, stats
 
 
 def shard_seeds(seed: int, shard: int, n: int) -> list[int]:

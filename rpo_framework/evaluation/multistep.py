@@ -45,13 +45,13 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from ..errors import RpoError
+from ..trial import SUCCESS_CM, SUCCESS_DEG
 from .problems import SHAPES, SKELETONS, SKIPPED, is_flip, random_problem, shape_ranges, skeleton_skills
 from .single_step import SamplerSpec, _jsonable, _split_list, resolve_samplers, run_pool
 from .stats import mean_ci, wilson_interval
 
 #: Defaults of the protocol (the paper: 200 problems per skeleton, a 5 minute budget).
 TRIALS, FIRST_SEED, BUDGET_S = 30, 1000, 60.0
-SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
 #: Failure modes of the planner (``FailureMode`` values), in table order.
 MODES = ("precondition", "colliding_start", "colliding_goal", "infeasible_path", "no_sample")
 #: What became of a trial.

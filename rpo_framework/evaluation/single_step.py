@@ -42,12 +42,12 @@ import numpy as np
 
 from ..geometry import FACE_DOWN_RPY
 from ..errors import RpoError
+from ..trial import SUCCESS_CM, SUCCESS_DEG, TrialResult
 from .problems import SINGLE_STEP_STREAM, SIZE_RANGE, novel_cuboid
 from .stats import wilson_interval
 
 #: The paper's protocol.
 OBJECTS, POSES, ATTEMPTS = 19, 6, 15
-SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
 #: Keys an ablation file may have.
 ABLATION_KEYS = {"label", "sampler", "settings", "description"}
 
@@ -233,7 +233,7 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
     model) is returned under ``"fatal"``; any other exception under ``"error"`` (the trial
     counts as a failure)."""
     from ..registry import get_registry
-    from .trial import pose_error_to_subgoal, single_skill_task, skill_scene
+    from ..trial import attempt, single_skill_task, skill_scene
 
     p, spec = job.problem, job.spec
     rec: dict[str, Any] = {
@@ -246,7 +246,7 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
         "error_cm": float("nan"), "error_deg": float("nan"), "contact_kept": False, "reason": "",
         "failures": "{}", "sample_s": 0.0, "check_s": 0.0, "exec_s": 0.0, "wall_s": 0.0, "error": ""}
     t0 = time.perf_counter()
-    failures: dict[str, int] = {}
+    trial, finished = TrialResult(requested=job.attempts), False
     try:
         reg = get_registry()
         skill = reg.create("skill", job.skill)
@@ -255,39 +255,14 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
                                  backend=job.backend, sampler=spec.sampler)
         with skill_scene(task, seed=p.backend_seed, registry=reg, root_id=job.index + 1) as scene:
             rng = np.random.default_rng(p.sampler_seed)
-            ts = time.perf_counter()
-            proposals = list(sampler.sample(scene.cloud, skill, scene.context(rng), job.attempts))[: job.attempts]
-            rec["sample_s"] = time.perf_counter() - ts
-            rec["proposals"] = len(proposals)
-            if len(proposals) < job.attempts:
-                failures["no_sample"] = job.attempts - len(proposals)
-            rec["attempts"] = job.attempts
-            for k, params in enumerate(proposals):
-                ts = time.perf_counter()
-                feas = skill.feasible(params, scene.cloud, scene.backend)
-                rec["check_s"] += time.perf_counter() - ts
-                if not feas.ok:
-                    mode = feas.mode.value if feas.mode else "infeasible"
-                    failures[mode] = failures.get(mode, 0) + 1
-                    continue
-                rec.update(feasible=True, attempts=k + 1)
-                before = scene.backend.object_pose()
-                ts = time.perf_counter()
-                res = skill.execute(params, scene.cloud, scene.backend, feas)
-                rec["exec_s"] = time.perf_counter() - ts
-                after = scene.backend.object_pose()
-                cm, deg = pose_error_to_subgoal(params.T_o, before, after)
-                rec.update(executed=True, error_cm=cm, error_deg=deg, contact_kept=bool(res.contact_kept),
-                           success=bool(cm <= job.success_cm and deg <= job.success_deg), reason=res.reason)
-                if not rec["success"] and not rec["reason"]:
-                    rec["reason"] = f"pose error {cm:.1f} cm / {deg:.1f} deg"
-                break
-            else:
-                rec["reason"] = f"no feasible sample in {job.attempts} attempts"
+            attempt(skill, sampler, scene.cloud, scene.backend, scene.context(rng), job.attempts, result=trial)
+            finished = True
     except RpoError as exc:
         rec["fatal"] = str(exc)
     except Exception as exc:  # a crashed trial is a failed trial, with its reason kept
         rec["error"] = f"{type(exc).__name__}: {exc}"
+    failures = _record_trial(rec, trial, job, finished)
+    if rec["error"]:
         rec["success"] = False
     rec["failures"] = json.dumps(dict(sorted(failures.items())))
     for k in ("error_cm", "error_deg"):
@@ -296,6 +271,31 @@ def run_trial(job: TrialJob) -> dict[str, Any]:
         rec[k] = round(float(rec[k]), 4)
     rec["wall_s"] = round(time.perf_counter() - t0, 3)
     return rec
+
+
+def _record_trial(rec: dict[str, Any], trial: TrialResult, job: TrialJob, finished: bool) -> dict[str, int]:
+    """Fill ``rec`` with what ``trial`` did (as far as it got when ``finished`` is false);
+    returns the rejected proposals by failure mode."""
+    failures: dict[str, int] = {}
+    if trial.sampled:
+        rec.update(sample_s=trial.sample_seconds, proposals=len(trial.proposals), attempts=job.attempts)
+        if trial.missing:
+            failures["no_sample"] = trial.missing
+    failures.update(trial.failures)
+    rec["check_s"] = trial.check_seconds
+    if trial.feasible:
+        rec.update(feasible=True, attempts=trial.feasible[0].index + 1)
+    ex = trial.execution
+    if ex is not None:
+        cm, deg = ex.error
+        rec.update(exec_s=ex.seconds, executed=True, error_cm=cm, error_deg=deg,
+                   contact_kept=bool(ex.result.contact_kept), success=ex.reached(job.success_cm, job.success_deg),
+                   reason=ex.result.reason)
+        if not rec["success"] and not rec["reason"]:
+            rec["reason"] = f"pose error {cm:.1f} cm / {deg:.1f} deg"
+    elif finished:
+        rec["reason"] = f"no feasible sample in {job.attempts} attempts"
+    return failures
 
 
 def run_single_step(skill: str, specs: Sequence[SamplerSpec], *, objects: int = OBJECTS, poses: int = POSES,
