@@ -48,14 +48,16 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 @app.command()
-def plugins(as_json: bool = typer.Option(False, "--json", help="Print a JSON list of {kind, name, distribution, version}.")) -> None:
+def plugins(as_json: bool = typer.Option(False, "--json", help="Print a JSON list of {kind, name, distribution, version, "
+                                                            "settings} (settings: the JSON schema of the plugin's "
+                                                            "settings, null without one).")) -> None:
     """List every plugin (backends, skills, samplers, preconditions) and any that failed to load."""
     from .registry import get_registry
 
     reg = get_registry()
     infos = reg.plugins()
     if as_json:
-        typer.echo(json.dumps([i.as_dict() for i in infos], indent=2))
+        typer.echo(json.dumps([{**i.as_dict(), "settings": i.settings_schema()} for i in infos], indent=2))
     else:
         table = Table(title="rpo plugins")
         for col in ("kind", "name", "distribution", "version"):

@@ -351,9 +351,12 @@ class Skill(abc.ABC):
     name: ClassVar[str]
     arms: ClassVar[tuple[str, ...]]
     subgoal_space: ClassVar[Literal["SE2", "SE3"]]
+    #: The skill's settings model (a :class:`~rpo_framework.settings.PluginSettings`);
+    #: ``None``: the keyword arguments are kept as they are.
+    Settings: ClassVar[type | None] = None
 
     def __init__(self, **settings: Any):
-        self.settings = settings
+        self.config, self.settings = _settings(self, "skill", settings)
 
     @abc.abstractmethod
     def feasible(self, params: SkillParams, cloud: CloudState, backend: Backend) -> Feasibility:
@@ -398,9 +401,12 @@ class Sampler(abc.ABC):
     """Proposes skill parameters from a point cloud, in batches."""
 
     name: ClassVar[str]
+    #: The sampler's settings model (a :class:`~rpo_framework.settings.PluginSettings`);
+    #: ``None``: the keyword arguments are kept as they are.
+    Settings: ClassVar[type | None] = None
 
     def __init__(self, **settings: Any):
-        self.settings = settings
+        self.config, self.settings = _settings(self, "sampler", settings)
 
     @abc.abstractmethod
     def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
@@ -411,9 +417,24 @@ class Precondition(abc.ABC):
     """A cheap test on a node's cloud before any sampling (e.g. the object is on the table)."""
 
     name: ClassVar[str]
+    #: The precondition's settings model (a :class:`~rpo_framework.settings.PluginSettings`);
+    #: ``None``: the keyword arguments are kept as they are.
+    Settings: ClassVar[type | None] = None
 
     def __init__(self, **settings: Any):
-        self.settings = settings
+        self.config, self.settings = _settings(self, "precondition", settings)
 
     @abc.abstractmethod
     def check(self, cloud: CloudState, context: SampleContext) -> PreconditionResult: ...
+
+
+def _settings(plugin: Any, kind: str, given: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """A plugin's settings: validated into its ``Settings`` model (raising an
+    :class:`~rpo_framework.errors.RpoError` that names every problem) and as a dict, or,
+    without a model, ``(None, given)``."""
+    if plugin.Settings is None:
+        return None, given
+    from .settings import validate_settings
+
+    config = validate_settings(plugin.Settings, given, f"{kind} {plugin.name!r}")
+    return config, config.model_dump()

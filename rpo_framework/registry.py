@@ -41,6 +41,22 @@ class PluginInfo:
     def as_dict(self) -> dict[str, str]:
         return {"kind": self.kind, "name": self.name, "distribution": self.distribution, "version": self.version}
 
+    @property
+    def settings_model(self) -> type | None:
+        """The plugin's settings model (``cls.Settings``; ``None`` for a backend or a
+        plugin that declares none)."""
+        from .interfaces import Precondition, Sampler, Skill
+
+        if isinstance(self.cls, type) and issubclass(self.cls, (Skill, Sampler, Precondition)):
+            return self.cls.Settings
+        return None
+
+    def settings_schema(self) -> dict[str, Any] | None:
+        """The JSON schema of the plugin's settings (``None`` without a model)."""
+        from .settings import settings_schema
+
+        return settings_schema(self.settings_model)
+
 
 @dataclass(frozen=True)
 class PluginError:
@@ -138,6 +154,15 @@ class Registry:
             if broken:
                 hint = f"; plugins that failed to load: {', '.join(broken)}"
             raise RpoError(f"unknown {kind} {name!r} (available: {avail}){hint}") from None
+
+    def settings_problems(self, kind: str, name: str, settings: Any, where: str = "") -> list[str]:
+        """Problems of ``settings`` for plugin ``name`` of ``kind`` (checked against its
+        settings model without creating it), each named by its path below ``where``; empty
+        when they are valid or the plugin declares no model."""
+        from .settings import settings_problems
+
+        model = self.index[_kind(kind)][name].settings_model if self.has(kind, name) else None
+        return [] if model is None else settings_problems(model, settings or {}, where)
 
     def create(self, kind: str, name: str, **settings: Any) -> Any:
         cls = self.get(kind, name)

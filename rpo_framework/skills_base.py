@@ -58,6 +58,7 @@ import time
 from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field
 from scipy.spatial import cKDTree
 
 from .cloud_cache import RootCache
@@ -68,14 +69,17 @@ from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotat
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import interpolate_path
+from .settings import PluginSettings, settings_from_defaults
 from .trial import SUCCESS_CM, SUCCESS_DEG
 
 __all__ = [
     "COMMON_SETTINGS",
     "CartesianMotion",
     "LiftPalmSkill",
+    "LiftSkillSettings",
     "MotionSegment",
     "PalmSkill",
+    "PalmSkillSettings",
     "PlanarPalmSkill",
     "along_normal",
     "compliance_travel",
@@ -87,45 +91,69 @@ __all__ = [
     "steps_between",
 ]
 
-#: Settings every palm skill accepts (``task.skill_settings[name]`` overrides them).
-COMMON_SETTINGS: dict[str, Any] = {
-    "press_depth": 0.001,  # m pressed into the object (beyond the compliance travel, see below)
-    "press_through_compliance": True,  # press past the wrist compliance's travel first
-    "compliance_travel": -1.0,  # m of palm compliance per arm; negative: read from the robot
-    "approach_distance": 0.05,  # m behind the contact pose where the approach starts
-    "retreat_distance": 0.05,  # m the palms back off after the manipulation
-    "speed": 0.05,  # m/s of the palms while manipulating
-    "angular_speed": 0.5,  # rad/s of the palms while manipulating
-    "approach_speed": 0.08,  # m/s approach and release
-    "press_speed": 0.01,  # m/s pressing into the object
-    "transit_speed": 1.0,  # rad/s of the fastest joint on transit moves
-    "transit_timeout": 2.0,  # s for an OMPL transit plan
-    "transit_attempts": 3,  # OMPL plans tried before a transit fails
-    "transit_check_step": 0.01,  # rad between collision checks of a transit path
-    "transit_via_back": 0.06,  # m, via configuration for hard transits: palm backed off ...
-    "transit_via_up": 0.06,  # m ... and raised
-    "return_home": True,  # retract to the home configuration after the release
-    "settle_s": 0.5,  # s of simulation after the release before measuring
-    "dt": 0.02,  # s between waypoints of the executed joint trajectories
-    "check_step": 0.02,  # m between waypoints in FeasibleMotion
-    "check_angle_deg": 10.0,  # deg between waypoints in FeasibleMotion
-    "approach_check_step": 0.08,  # m between approach / release waypoints in FeasibleMotion
-    "exec_step": 0.005,  # m between IK waypoints on execution
-    "exec_angle_deg": 2.0,  # deg between IK waypoints on execution
-    "max_joint_jump": 0.6,  # rad, FeasibleMotion
-    "min_manipulability": 2e-4,  # Yoshikawa measure, FeasibleMotion
-    # FeasibleMotion: start configurations the whole path is tried from (with 2, 7.5 % of the
-    # oracle's grasp-reorients passed on 8 benchmark poses; with 8, 22.5 %, at 1.7x the check time)
-    "start_attempts": 8,
-    "refine_contacts": True,  # contact refinement along the palm normal on the dense cloud
-    "refine_max_dist": 0.03,  # m searched either side of T_pc along the normal
-    "refine_max_offset": 0.01,  # m: no cloud point this close to the searched line, no refinement
-    "monitor_dt": 0.25,  # s between contact checks while manipulating
-    "success_cm": SUCCESS_CM,
-    "success_deg": SUCCESS_DEG,
-    "max_tilt_deg": 5.0,  # planar skills: largest out-of-plane rotation of T_o accepted
-    "max_lift": 0.01,  # m, planar skills: largest vertical motion of T_o accepted
-}
+
+class PalmSkillSettings(PluginSettings):
+    """Settings every palm skill accepts (``task.skill_settings[name]`` overrides them); a
+    skill family or skill subclasses this model to add settings or give new defaults."""
+
+    # ---- contact: approach, press, release
+    press_depth: float = Field(0.001, description="m pressed into the object (beyond the compliance travel, see below)")
+    press_through_compliance: bool = Field(True, description="press past the wrist compliance's travel first")
+    compliance_travel: float = Field(-1.0, description="m of palm compliance per arm; negative: read from the robot")
+    approach_distance: float = Field(0.05, description="m behind the contact pose where the approach starts")
+    retreat_distance: float = Field(0.05, description="m the palms back off after the manipulation")
+
+    # ---- speeds
+    speed: float = Field(0.05, description="m/s of the palms while manipulating")
+    angular_speed: float = Field(0.5, description="rad/s of the palms while manipulating")
+    approach_speed: float = Field(0.08, description="m/s approach and release")
+    press_speed: float = Field(0.01, description="m/s pressing into the object")
+
+    # ---- transit moves (execution only)
+    transit_speed: float = Field(1.0, description="rad/s of the fastest joint on transit moves")
+    transit_timeout: float = Field(2.0, description="s for an OMPL transit plan")
+    transit_attempts: int = Field(3, description="OMPL plans tried before a transit fails")
+    transit_check_step: float = Field(0.01, description="rad between collision checks of a transit path")
+    transit_via_back: float = Field(0.06, description="m, via configuration for hard transits: palm backed off ...")
+    transit_via_up: float = Field(0.06, description="m ... and raised")
+
+    # ---- execution
+    return_home: bool = Field(True, description="retract to the home configuration after the release")
+    settle_s: float = Field(0.5, description="s of simulation after the release before measuring")
+    dt: float = Field(0.02, description="s between waypoints of the executed joint trajectories")
+
+    # ---- waypoints: FeasibleMotion's sparse checks, execution's dense IK
+    check_step: float = Field(0.02, description="m between waypoints in FeasibleMotion")
+    check_angle_deg: float = Field(10.0, description="deg between waypoints in FeasibleMotion")
+    approach_check_step: float = Field(0.08, description="m between approach / release waypoints in FeasibleMotion")
+    exec_step: float = Field(0.005, description="m between IK waypoints on execution")
+    exec_angle_deg: float = Field(2.0, description="deg between IK waypoints on execution")
+
+    # ---- FeasibleMotion thresholds (the skill's FeasibilitySettings)
+    max_joint_jump: float = Field(0.6, description="rad, FeasibleMotion")
+    min_manipulability: float = Field(2e-4, description="Yoshikawa measure, FeasibleMotion")
+    start_attempts: int = Field(8, description=(
+        "FeasibleMotion: start configurations the whole path is tried from (with 2, 7.5 % of the oracle's "
+        "grasp-reorients passed on 8 benchmark poses; with 8, 22.5 %, at 1.7x the check time)"))
+
+    # ---- contact refinement
+    refine_contacts: bool = Field(True, description="contact refinement along the palm normal on the dense cloud")
+    refine_max_dist: float = Field(0.03, description="m searched either side of T_pc along the normal")
+    refine_max_offset: float = Field(0.01, description="m: no cloud point this close to the searched line, "
+                                                       "no refinement")
+
+    # ---- measuring the execution
+    monitor_dt: float = Field(0.25, description="s between contact checks while manipulating")
+    success_cm: float = Field(SUCCESS_CM, description="cm: an execution succeeds within this distance ...")
+    success_deg: float = Field(SUCCESS_DEG, description="... and this angle (deg) of the requested subgoal")
+
+    # ---- planar skills (pull, push)
+    max_tilt_deg: float = Field(5.0, description="planar skills: largest out-of-plane rotation of T_o accepted")
+    max_lift: float = Field(0.01, description="m, planar skills: largest vertical motion of T_o accepted")
+
+
+#: The defaults every palm skill accepts (:class:`PalmSkillSettings` as a dict).
+COMMON_SETTINGS: dict[str, Any] = PalmSkillSettings().model_dump()
 
 
 # ----------------------------------------------------------------------------- SE(3) helpers
@@ -266,29 +294,26 @@ class PalmSkill(Skill):
     """Base of the palm skills: phases, contact refinement, FeasibleMotion and execution.
 
     A subclass sets ``name``, ``arms``, ``subgoal_space``, ``default_preconditions``,
-    optionally ``SETTINGS`` (extra settings with defaults, or new defaults of common ones)
-    and implements :meth:`object_keyframes`.
+    optionally ``Settings`` (a subclass of its family's model, e.g. :class:`PalmSkillSettings`,
+    with extra settings or new defaults of common ones) and implements
+    :meth:`object_keyframes`. A plain ``SETTINGS`` dict of ``name: default`` still works as a
+    shorthand: it extends the inherited model, each setting typed by its default.
     """
 
     name: ClassVar[str]
     arms: ClassVar[tuple[str, ...]]
     subgoal_space: ClassVar[str]
     default_preconditions: ClassVar[list[str]] = []
+    Settings: ClassVar[type[PalmSkillSettings]] = PalmSkillSettings
     SETTINGS: ClassVar[dict[str, Any]] = {}
 
+    def __init_subclass__(cls, **kwargs: Any):
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("SETTINGS"):
+            cls.Settings = settings_from_defaults(f"{cls.__name__}Settings", cls.Settings, cls.SETTINGS)
+
     def __init__(self, **settings: Any):
-        defaults = {**COMMON_SETTINGS, **self.SETTINGS}
-        unknown = sorted(set(settings) - set(defaults))
-        if unknown:
-            raise RpoError(f"skill {self.name!r}: unknown settings {unknown}; known: {', '.join(sorted(defaults))}")
-        merged = dict(defaults)
-        for k, v in settings.items():
-            d = defaults[k]
-            try:
-                merged[k] = bool(v) if isinstance(d, bool) else type(d)(v) if isinstance(d, (int, float)) else v
-            except (TypeError, ValueError):
-                raise RpoError(f"skill {self.name!r}: setting {k} must be a {type(d).__name__}, got {v!r}") from None
-        super().__init__(**merged)
+        super().__init__(**settings)
         s = self.settings
         self.feasibility_settings = FeasibilitySettings(max_joint_jump=s["max_joint_jump"],
                                                         min_manipulability=s["min_manipulability"],
@@ -643,6 +668,14 @@ class PlanarPalmSkill(PalmSkill):
         return [("manipulate", np.eye(4), planar_about(T_o, c), False)]
 
 
+class LiftSkillSettings(PalmSkillSettings):
+    """The palm skills' settings and the carrying height of the skills that lift (see
+    :class:`LiftPalmSkill`)."""
+
+    lift_height: float = Field(0.05, description="m the carrying height is above the higher of start and goal")
+    carry_clearance: float = Field(0.02, description="m the rotating object keeps above its start and goal supports")
+
+
 class LiftPalmSkill(PalmSkill):
     """Skills that carry the object in SE(3) (grasp-reorient, pick-place): lift it
     vertically, carry it at a common height while rotating it about its centroid, and
@@ -651,7 +684,7 @@ class LiftPalmSkill(PalmSkill):
     its start and goal support heights."""
 
     subgoal_space = "SE3"
-    SETTINGS = {"lift_height": 0.05, "carry_clearance": 0.02}
+    Settings = LiftSkillSettings
 
     def object_keyframes(self, T_o, cloud, backend):
         s = self.settings

@@ -1003,5 +1003,14 @@ def check_plugins(task: Task, registry: Any, source: str = "task") -> None:
         need("skill", skill, f"preconditions.{skill}")
         for j, p in enumerate(lst):
             need("precondition", p.name, f"preconditions.{skill}.{j}.name")
+    # each plugin's settings against its settings model (rpo_framework.settings)
+    for skill, given in task.skill_settings.items():
+        problems += registry.settings_problems("skill", skill, given, f"skill_settings.{skill}")
+    for name, given in task.samplers.settings.items():
+        problems += registry.settings_problems("sampler", name, given, f"samplers.settings.{name}")
+    for skill, lst in task.preconditions.items():
+        for j, p in enumerate(lst):
+            problems += registry.settings_problems("precondition", p.name, p.settings,
+                                                   f"preconditions.{skill}.{j}.settings")
     if problems:
         raise RpoError(f"{source}: invalid task", list(dict.fromkeys(problems)))

@@ -7,33 +7,30 @@
   front centre of the table that both arms reach (``x_range`` and ``y_range``, metres,
   world frame). Used by grasp-reorient, whose bimanual grasp needs both palms around the
   object.
+
+Settings: :class:`OnSurfaceSettings` (``margin``, 0.02 m) and :class:`ReorientRegionSettings`
+(``x_range`` [0.28, 0.46], ``y_range`` [-0.12, 0.12]).
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
+from pydantic import Field, field_validator
 
 from rpo_framework import hookimpl
-from rpo_framework.errors import RpoError
 from rpo_framework.interfaces import CloudState, Precondition, PreconditionResult, SampleContext
+from rpo_framework.settings import PluginSettings
 
 
-def _settings(name: str, given: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
-    unknown = sorted(set(given) - set(defaults))
-    if unknown:
-        raise RpoError(f"precondition {name!r}: unknown settings {unknown}; known: {', '.join(sorted(defaults))}")
-    return {**defaults, **given}
+class OnSurfaceSettings(PluginSettings):
+    margin: float = Field(0.02, description="m the top face is shrunk by")
 
 
 class OnSurface(Precondition):
     """The object's mean position is over the surface it rests on (with a margin)."""
 
     name = "on_surface"
-
-    def __init__(self, **settings: Any):
-        super().__init__(**_settings(self.name, settings, {"margin": 0.02}))
+    Settings = OnSurfaceSettings
 
     def check(self, cloud: CloudState, context: SampleContext) -> PreconditionResult:
         surf_name = cloud.surface or "table"
@@ -46,22 +43,25 @@ class OnSurface(Precondition):
         return PreconditionResult(False, f"object at ({xy[0]:.2f}, {xy[1]:.2f}) is not over {surf_name!r}")
 
 
+class ReorientRegionSettings(PluginSettings):
+    x_range: list[float] = Field([0.28, 0.46], description="m, world x: [low, high]")
+    y_range: list[float] = Field([-0.12, 0.12], description="m, world y: [low, high]")
+
+    @field_validator("x_range", "y_range")
+    @classmethod
+    def _low_high(cls, v: list[float]) -> list[float]:
+        if len(v) != 2:
+            raise ValueError("must be two numbers [low, high]")
+        if not v[0] < v[1]:
+            raise ValueError("must have low < high")
+        return v
+
+
 class ReorientRegion(Precondition):
     """The object's mean position is in the region where both arms can grasp it."""
 
     name = "reorient_region"
-
-    def __init__(self, **settings: Any):
-        s = _settings(self.name, settings, {"x_range": [0.28, 0.46], "y_range": [-0.12, 0.12]})
-        for key in ("x_range", "y_range"):
-            try:
-                lo, hi = (float(v) for v in s[key])
-            except (TypeError, ValueError):
-                raise RpoError(f"precondition {self.name!r}: {key} must be two numbers [low, high]") from None
-            if not lo < hi:
-                raise RpoError(f"precondition {self.name!r}: {key} must have low < high")
-            s[key] = [lo, hi]
-        super().__init__(**s)
+    Settings = ReorientRegionSettings
 
     def check(self, cloud: CloudState, context: SampleContext) -> PreconditionResult:
         x, y = np.asarray(cloud.points, float)[:, :2].mean(axis=0)

@@ -1,6 +1,9 @@
 """The ``heuristic`` sampler: the paper's hand-designed baseline (appendix, "Baseline
 Uniform Sampler Heuristics"), working on any segmented cloud.
 
+Settings: :class:`HeuristicSettings`, each with its default and meaning; the notes below
+say where each one acts.
+
 * pull / push: normals are estimated on the cloud. A pull contact is a point whose normal
   is within ``top_normal_deg`` of +z, the palm facing down with a random in-plane angle; a
   push contact is a point on a side face (normal near horizontal), the palm facing it with
@@ -36,7 +39,10 @@ front direction.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+from pydantic import Field
 
 from rpo_framework import hookimpl
 from rpo_framework.cloud_cache import RootCache
@@ -46,29 +52,38 @@ from rpo_framework.geometry import (ObjectSurface, icp, make_transform, object_s
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.palm import in_plane_fronts, palm_frame, palms_clear
+from rpo_framework.settings import PluginSettings
 
-_SETTINGS = {
-    "max_translation": 0.15,  # m, push subgoals (and pulls with pull_target "relative")
-    "pull_target": "absolute",  # pulls: "absolute" (anywhere in workspace) or "relative" (max_translation)
-    "workspace": [[0.22, 0.55], [-0.35, 0.35]],  # x and y ranges of absolute pull targets
-    "max_rotation_deg": 180.0,  # planar subgoals: largest yaw (180: the full circle)
-    "edge_margin": 0.08,  # m, keep the moved centroid this far inside the surface
-    "top_normal_deg": 20.0,
-    "pull_heading_deg": 90.0,  # spread of the pulling palm's front about the arm's heading
-    "side_normal_deg": 20.0,
-    "min_contact_height": 0.015,  # m above the surface for grasp contacts
-    "antipodal_deg": 15.0,
-    "grasp_attempts": 60,  # antipodal pairs tried per proposal
-    "grasp_axis_power": 0.0,  # grasp axis drawn with weight |axis . y|^power (0: either pair alike)
-    "flip_weight": 1.0,  # grasp-reorient: weight of the 180 degree flip against 1 per side face
-    "keep_weight": 1.0,  # grasp-reorient: weight of keeping the face that is down (a lift and re-place)
-    "antipodal_line_dist": 0.01,
-    "palm_angles": 24,  # in-plane palm angles tried per contact pair, equal steps of the full circle
-    "palm_clearance": 0.005,  # m, lowest palm corner above the surface at start and goal
-    "place_yaw_deg": 30.0,  # random yaw added to a placement (palms stay on their side)
-    "place_radius": 0.08,  # m, grasp-reorient: where to put the object relative to now
-    "plane_fit_min": 0.85,  # fraction of points planes must explain, else use the OBB
-}
+
+class HeuristicSettings(PluginSettings):
+    """The heuristic sampler's settings (see the module notes for what each governs)."""
+
+    max_translation: float = Field(0.15, description="m, push subgoals (and pulls with pull_target 'relative')")
+    pull_target: Literal["absolute", "relative"] = Field(
+        "absolute", description="pulls: 'absolute' (anywhere in workspace) or 'relative' (max_translation)")
+    workspace: list[list[float]] = Field([[0.22, 0.55], [-0.35, 0.35]],
+                                         description="x and y ranges of absolute pull targets")
+    max_rotation_deg: float = Field(180.0, description="planar subgoals: largest yaw (180: the full circle)")
+    edge_margin: float = Field(0.08, description="m, keep the moved centroid this far inside the surface")
+    top_normal_deg: float = 20.0
+    pull_heading_deg: float = Field(90.0, description="spread of the pulling palm's front about the arm's heading")
+    side_normal_deg: float = 20.0
+    min_contact_height: float = Field(0.015, description="m above the surface for grasp contacts")
+    antipodal_deg: float = 15.0
+    grasp_attempts: int = Field(60, description="antipodal pairs tried per proposal")
+    grasp_axis_power: float = Field(
+        0.0, description="grasp axis drawn with weight |axis . y|^power (0: either pair alike)")
+    flip_weight: float = Field(
+        1.0, description="grasp-reorient: weight of the 180 degree flip against 1 per side face")
+    keep_weight: float = Field(
+        1.0, description="grasp-reorient: weight of keeping the face that is down (a lift and re-place)")
+    antipodal_line_dist: float = 0.01
+    palm_angles: int = Field(
+        24, description="in-plane palm angles tried per contact pair, equal steps of the full circle")
+    palm_clearance: float = Field(0.005, description="m, lowest palm corner above the surface at start and goal")
+    place_yaw_deg: float = Field(30.0, description="random yaw added to a placement (palms stay on their side)")
+    place_radius: float = Field(0.08, description="m, grasp-reorient: where to put the object relative to now")
+    plane_fit_min: float = Field(0.85, description="fraction of points planes must explain, else use the OBB")
 
 
 #: |normal z| above which a plane faces up (the top) or down, not sideways.
@@ -99,14 +114,10 @@ class HeuristicSampler(Sampler):
 
     name = "heuristic"
 
+    Settings = HeuristicSettings
+
     def __init__(self, **settings):
-        unknown = set(settings) - set(_SETTINGS)
-        if unknown:
-            raise RpoError(f"heuristic sampler: unknown settings {sorted(unknown)}; known: {sorted(_SETTINGS)}")
-        super().__init__(**{**_SETTINGS, **settings})
-        if self.settings["pull_target"] not in ("absolute", "relative"):
-            raise RpoError(f"heuristic sampler: pull_target must be 'absolute' or 'relative', "
-                           f"got {self.settings['pull_target']!r}")
+        super().__init__(**settings)
         self._models: RootCache[ObjectSurface] = RootCache(8)  # one per observed object: the latest few
 
     # ---------------------------------------------------------------------- per-object model

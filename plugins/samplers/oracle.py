@@ -6,6 +6,9 @@ This sampler is **privileged**: it reads the simulator's object pose
 alone. It is meant for self-supervised data generation, for testing skills and for the
 skill benchmark, not as a baseline (the ``heuristic`` sampler is that).
 
+Settings: :class:`OracleSettings`, each with its default and meaning; the notes below say
+where each one acts.
+
 The object is modelled by the bounding box of its shape in its body frame (exact for
 cuboids); the pose of a search node is ``cloud.T_from_root @ backend.object_pose()`` (the
 search starts from an observation of the world as it is). Without a task on the backend it
@@ -53,42 +56,56 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
+from pydantic import Field
 
 from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.palm import in_plane_fronts, palm_frame, palms_clear
+from rpo_framework.settings import PluginSettings
 
-_SETTINGS: dict[str, Any] = {
-    "max_translation": None,  # m, pull subgoals: None = an absolute target anywhere in the workspace
-    "max_rotation_deg": 180.0,  # pull subgoals: yaw of the move (180: the full circle)
-    "edge_margin": 0.06,  # m, the moved centre stays this far inside its surface
-    "contact_inset": 0.35,  # contact offsets from a face's centre, fraction of its half size
-    "grasp_axis_power": 0.0,  # grasp axis choice weighted by |axis . y|^power (0: either side axis)
-    "flip_prob": 0.15,  # grasp-reorient: share of 180 degree flips among the turns
-    "keep_prob": 0.10,  # grasp-reorient: share of turns that keep the face that is down
-    "palm_angles": 24,  # grasps: in-plane palm angles tried, equal steps of the full circle
-    "reach_check": True,  # grasps: keep angles whose tip poses the arm reaches (IK, collisions)
-    "grasp_inset": 0.7,  # the same for grasp-reorient contacts (drawn until the palms clear the surface)
-    "pick_inset": 0.35,  # the same for pick-place contacts
-    "pull_heading_deg": 60.0,  # spread of the pulling palm's front about the arm's heading
-    "push_min": 0.03,  # m
-    "push_max": 0.12,  # m
-    "push_lateral": 0.02,  # m, sideways part of a push subgoal
-    "push_rotation_deg": 10.0,
-    "push_tilt_deg": 10.0,  # palm front from straight down
-    "push_height_min": 0.03,  # m above the surface for the push contact
-    "front_max_deg": 180.0,  # grasps: largest angle of a palm's front from front_axis (180: no cone)
-    "front_axis": [0.0, 0.0, -1.0],
-    "palm_clearance": 0.005,  # m, grasps: lowest palm corner above the surface
-    "place_region": [[0.30, 0.45], [-0.10, 0.10]],  # grasp-reorient placement, x and y ranges
-    "place_yaw_deg": 30.0,
-    "pick_region": [[0.28, 0.50], [-0.15, 0.15]],  # pick-place goals on the same surface, x and y ranges
-    "pick_radius": 0.12,  # m, pick-place goals on the same surface: at most this far
-    "workspace": [[0.22, 0.55], [-0.35, 0.35]],  # x and y ranges where subgoals may put the object
-    "attempts": 60,
-}
+
+class OracleSettings(PluginSettings):
+    """The oracle's settings (see the module notes for what each governs)."""
+
+    max_translation: float | None = Field(
+        None, description="m, pull subgoals: None = an absolute target anywhere in the workspace")
+    max_rotation_deg: float = Field(180.0, description="pull subgoals: yaw of the move (180: the full circle)")
+    edge_margin: float = Field(0.06, description="m, the moved centre stays this far inside its surface")
+    contact_inset: float = Field(
+        0.35, description="contact offsets from a face's centre, fraction of its half size")
+    grasp_axis_power: float = Field(
+        0.0, description="grasp axis choice weighted by |axis . y|^power (0: either side axis)")
+    flip_prob: float = Field(0.15, description="grasp-reorient: share of 180 degree flips among the turns")
+    keep_prob: float = Field(0.10, description="grasp-reorient: share of turns that keep the face that is down")
+    palm_angles: int = Field(24, description="grasps: in-plane palm angles tried, equal steps of the full circle")
+    reach_check: bool = Field(
+        True, description="grasps: keep angles whose tip poses the arm reaches (IK, collisions)")
+    grasp_inset: float = Field(
+        0.7, description="the same for grasp-reorient contacts (drawn until the palms clear the surface)")
+    pick_inset: float = Field(0.35, description="the same for pick-place contacts")
+    pull_heading_deg: float = Field(60.0, description="spread of the pulling palm's front about the arm's heading")
+    push_min: float = Field(0.03, description="m")
+    push_max: float = Field(0.12, description="m")
+    push_lateral: float = Field(0.02, description="m, sideways part of a push subgoal")
+    push_rotation_deg: float = 10.0
+    push_tilt_deg: float = Field(10.0, description="palm front from straight down")
+    push_height_min: float = Field(0.03, description="m above the surface for the push contact")
+    front_max_deg: float = Field(
+        180.0, description="grasps: largest angle of a palm's front from front_axis (180: no cone)")
+    front_axis: list[float] = Field([0.0, 0.0, -1.0])
+    palm_clearance: float = Field(0.005, description="m, grasps: lowest palm corner above the surface")
+    place_region: list[list[float]] = Field([[0.30, 0.45], [-0.10, 0.10]],
+                                            description="grasp-reorient placement, x and y ranges")
+    place_yaw_deg: float = 30.0
+    pick_region: list[list[float]] = Field([[0.28, 0.50], [-0.15, 0.15]],
+                                           description="pick-place goals on the same surface, x and y ranges")
+    pick_radius: float = Field(0.12, description="m, pick-place goals on the same surface: at most this far")
+    workspace: list[list[float]] = Field([[0.22, 0.55], [-0.35, 0.35]],
+                                         description="x and y ranges where subgoals may put the object")
+    attempts: int = 60
+
 
 class _Box:
     """The object's box at one pose: centre, axes (columns) and half extents, world frame."""
@@ -117,11 +134,10 @@ class OracleSampler(Sampler):
 
     name = "oracle"
 
+    Settings = OracleSettings
+
     def __init__(self, **settings: Any):
-        unknown = sorted(set(settings) - set(_SETTINGS))
-        if unknown:
-            raise RpoError(f"oracle sampler: unknown settings {unknown}; known: {', '.join(sorted(_SETTINGS))}")
-        super().__init__(**{**_SETTINGS, **settings})
+        super().__init__(**settings)
         #: Why grasp contacts were redrawn, by check (a diagnostic for benchmarks).
         self.rejections: Counter = Counter()
 

@@ -16,12 +16,22 @@ angle over the full circle and keep those that do). Which of those the arms can 
 through the turn (wrist limits and singularities) FeasibleMotion decides:
 ``benchmarks/skills.py`` gives the feasible share of the oracle's proposals and
 ``benchmarks/feasibility_map.py`` which face-down transitions one grasp-reorient can do.
+
+Settings (:class:`GraspReorientSettings`): those of every palm skill and of the lifting
+skills (:class:`~rpo_framework.skills_base.LiftSkillSettings`), with ``press_depth`` 0.5 mm.
 """
 
 from __future__ import annotations
 
+from pydantic import Field
+
 from rpo_framework import hookimpl
-from rpo_framework.skills_base import LiftPalmSkill
+from rpo_framework.skills_base import LiftPalmSkill, LiftSkillSettings
+
+
+class GraspReorientSettings(LiftSkillSettings):
+    press_depth: float = Field(0.0005, description="m pressed into the object beyond the compliance travel (the "
+                                                   "gel pad is 2.7 mm thick: deeper squeezes the object out)")
 
 
 class GraspReorient(LiftPalmSkill):
@@ -30,7 +40,7 @@ class GraspReorient(LiftPalmSkill):
     name = "grasp_reorient"
     arms = ("left", "right")
     default_preconditions = ["reorient_region"]
-    SETTINGS = {**LiftPalmSkill.SETTINGS, "press_depth": 0.0005}
+    Settings = GraspReorientSettings
 
 
 @hookimpl

@@ -8,12 +8,21 @@ surface between start and goal.
 
 ``params.T_pc`` holds ``"left"`` and ``"right"`` (left palm on the face towards +y, palms
 facing each other, fronts pointing down-ish).
+
+Settings (:class:`PickPlaceSettings`): those of every palm skill and of the lifting skills
+(:class:`~rpo_framework.skills_base.LiftSkillSettings`), with ``press_depth`` 0.5 mm.
 """
 
 from __future__ import annotations
 
+from pydantic import Field
+
 from rpo_framework import hookimpl
-from rpo_framework.skills_base import LiftPalmSkill
+from rpo_framework.skills_base import LiftPalmSkill, LiftSkillSettings
+
+
+class PickPlaceSettings(LiftSkillSettings):
+    press_depth: float = Field(0.0005, description="m pressed into the object beyond the compliance travel")
 
 
 class PickPlace(LiftPalmSkill):
@@ -22,7 +31,7 @@ class PickPlace(LiftPalmSkill):
     name = "pick_place"
     arms = ("left", "right")
     default_preconditions: list[str] = []
-    SETTINGS = {**LiftPalmSkill.SETTINGS, "press_depth": 0.0005}
+    Settings = PickPlaceSettings
 
 
 @hookimpl

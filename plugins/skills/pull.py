@@ -10,6 +10,9 @@ than ``max_tilt_deg`` of tilt or ``max_lift`` of vertical motion is refused.
 ``params.T_pc`` holds one entry, for the skill's arm (``"right"`` for ``pull_right``); the
 palm front ``T_pc[:3, 2]`` is horizontal (the right arm reaches palm fronts pointing about
 +x..+y, the left arm +x..-y).
+
+Settings: those of every palm skill (:class:`~rpo_framework.skills_base.PalmSkillSettings`)
+as they are.
 """
 
 from __future__ import annotations

@@ -10,17 +10,29 @@ along the front, so the contact must be at least that high above the surface:
 FeasibleMotion rejects palms that would touch it.
 
 ``params.T_pc`` holds one entry, for the skill's arm (``"right"`` for ``push_right``).
+
+Settings (:class:`PushSettings`): those of every palm skill
+(:class:`~rpo_framework.skills_base.PalmSkillSettings`), pressing 2 mm and not through the
+compliance.
 """
 
 from __future__ import annotations
 
+from pydantic import Field
+
 from rpo_framework import hookimpl
-from rpo_framework.skills_base import PlanarPalmSkill
+from rpo_framework.skills_base import PalmSkillSettings, PlanarPalmSkill
+
+
+class PushSettings(PalmSkillSettings):
+    press_depth: float = Field(0.002, description="m pressed into the face: the palm only touches it")
+    press_through_compliance: bool = Field(False, description="press past the wrist compliance's travel first "
+                                                              "(off: pressing a free object just moves it)")
 
 
 class _Push(PlanarPalmSkill):
     default_preconditions = ["on_surface"]
-    SETTINGS = {"press_through_compliance": False, "press_depth": 0.002}
+    Settings = PushSettings
 
 
 class PushRight(_Push):

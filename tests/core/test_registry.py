@@ -83,7 +83,7 @@ def test_plugins_json_lists_kind_name_distribution_version(monkeypatch, capsys):
     assert main(["plugins", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert {"kind": "skill", "name": "planar"}.items() <= data[[d["name"] for d in data].index("planar")].items()
-    assert all(set(d) == {"kind", "name", "distribution", "version"} for d in data)
+    assert all(set(d) == {"kind", "name", "distribution", "version", "settings"} for d in data)
     assert {d["kind"] for d in data} <= set(KINDS)
     assert main(["plugins"]) == 0
     assert "random_planar" in capsys.readouterr().out
@@ -95,3 +95,51 @@ def test_version_and_help(capsys):
     for cmd in ("plugins", "validate", "plan", "run"):
         assert main([cmd, "--help"]) == 0
         assert "Usage" in capsys.readouterr().out
+
+
+def test_plugins_json_shows_each_settings_schema(capsys):
+    assert main(["plugins", "--json"]) == 0
+    data = {(d["kind"], d["name"]): d for d in json.loads(capsys.readouterr().out)}
+    oracle = data[("sampler", "oracle")]["settings"]
+    assert oracle["additionalProperties"] is False
+    assert oracle["properties"]["flip_prob"] == {"default": 0.15, "description": "grasp-reorient: share of 180 "
+                                                 "degree flips among the turns", "title": "Flip Prob", "type": "number"}
+    assert data[("skill", "push_right")]["settings"]["properties"]["press_depth"]["default"] == 0.002
+    assert data[("precondition", "reorient_region")]["settings"]["properties"]["x_range"]["default"] == [0.28, 0.46]
+    assert data[("backend", "pybullet")]["settings"] is None
+
+
+def test_task_settings_are_checked_with_their_yaml_paths():
+    from rpo_framework.task import load_task
+
+    with pytest.raises(RpoError) as exc:
+        load_task("tasks/pull_grasp.yaml", ["samplers.settings.heuristic.palm_angles=many",
+                                            "skill_settings.pull_right.speeed=1",
+                                            "preconditions.grasp_reorient=[{name: reorient_region, "
+                                            "settings: {x_range: [0.5, 0.4]}}]"],
+                  registry=Registry())
+    problems = exc.value.problems
+    assert "samplers.settings.heuristic.palm_angles: Input should be a valid integer, unable to parse string as " \
+           "an integer" in problems
+    assert "skill_settings.pull_right.speeed: unknown setting (check the spelling)" in problems
+    assert any(p.startswith("skill_settings.pull_right: known settings: press_depth, ") for p in problems)
+    assert "preconditions.grasp_reorient.0.settings.x_range: must have low < high" in problems
+    assert load_task("tasks/pull_grasp.yaml", registry=Registry()).name == "pull_grasp"
+
+
+def test_a_settings_dict_still_extends_the_inherited_model():
+    from rpo_framework.skills_base import LiftPalmSkill, LiftSkillSettings
+
+    class Turn(LiftPalmSkill):
+        name = "turn_test"
+        arms = ("left", "right")
+        SETTINGS = {**LiftPalmSkill.SETTINGS, "lift_height": 0.03, "max_turn_deg": 90.0}
+
+    assert issubclass(Turn.Settings, LiftSkillSettings)
+    assert Turn.Settings.model_fields["lift_height"].description == LiftSkillSettings.model_fields[
+        "lift_height"].description
+    s = Turn(max_turn_deg=45)
+    assert s.settings["lift_height"] == 0.03 and s.settings["max_turn_deg"] == 45.0
+    assert s.config.carry_clearance == 0.02
+    with pytest.raises(RpoError, match="max_turn_deg: Input should be a valid number"):
+        Turn(max_turn_deg="far")

@@ -75,7 +75,7 @@ def test_oracle_settings_are_recorded_and_kept_on_resume(tmp_path):
             assert np.linalg.norm((s.T_o_requested[:3, :3] @ c + s.T_o_requested[:3, 3] - c)[:2]) <= 0.07
     with pytest.raises(RpoError, match="same --oracle-set"):
         generate("pull_right", 2, tmp_path, workers=1, seed=6, shard_size=1, resume=True)
-    with pytest.raises(RpoError, match="unknown settings"):
+    with pytest.raises(RpoError, match="sampler 'oracle': invalid settings\n  - nope: unknown setting"):
         generate("pull_right", 1, tmp_path / "bad", workers=1, oracle_settings={"nope": 1})
 
 

@@ -203,7 +203,7 @@ def test_trials_files_round_trip(tmp_path):
     (["--executor", "slurm"], "--executor must be local or ray"),
     (["--workers", "0"], "--workers must be at least 1"),
     (["--address", "10.0.0.1:6379"], "--address is for --executor ray"),
-    (["--sampler", "heuristic", "--set", "bogus=1"], "unknown settings"),
+    (["--sampler", "heuristic", "--set", "bogus=1"], "bogus: unknown setting"),
     (["--backend", "mujoco"], "unknown backend 'mujoco'"),
     (["--shapes", "cylinder", "--skeletons", "PGP"], "nothing to run"),
 ])

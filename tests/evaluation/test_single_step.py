@@ -51,7 +51,7 @@ def test_set_overrides_all_or_one_sampler():
     assert all(s.settings["checkpoints"] == {"pull_right": "/tmp/x"} for s in specs)
     specs = ss.resolve_samplers(["gat_cvae"], [], ["variant=indep_mask"])
     assert specs[0].label == "gat_cvae:indep_mask"
-    with pytest.raises(RpoError, match="unknown settings"):
+    with pytest.raises(RpoError, match="no_such_setting: unknown setting"):
         ss.resolve_samplers(["heuristic"], [], ["no_such_setting=1"])
 
 
@@ -131,7 +131,7 @@ def test_summary_and_files(tmp_path):
     (["--skill", "pull_right", "--sampler", "clairvoyant"], "unknown sampler 'clairvoyant'"),
     (["--skill", "pull_right", "--ablation", "tasks/ablations/nope.yaml"], "ablation file not found"),
     (["--skill", "pull_right"], "name at least one sampler"),
-    (["--skill", "pull_right", "--sampler", "heuristic", "--set", "bogus=1"], "unknown settings"),
+    (["--skill", "pull_right", "--sampler", "heuristic", "--set", "bogus=1"], "bogus: unknown setting"),
     (["--skill", "pull_right", "--sampler", "heuristic", "--objects", "0"], "--objects must be at least 1"),
 ])
 def test_cli_errors_exit_2_with_one_message(tmp_path, args, expected):

@@ -99,7 +99,7 @@ def test_cylinder_uses_bounding_box():
 def test_unknown_setting_is_an_error():
     from rpo_framework.errors import RpoError
 
-    with pytest.raises(RpoError, match="unknown settings"):
+    with pytest.raises(RpoError, match="max_translaton: unknown setting"):
         HeuristicSampler(max_translaton=1)
 
 
@@ -203,5 +203,5 @@ def test_pull_targets_are_absolute_with_any_yaw():
 def test_an_unknown_pull_target_is_a_user_error():
     from rpo_framework.errors import RpoError
 
-    with pytest.raises(RpoError, match="pull_target must be 'absolute' or 'relative'"):
+    with pytest.raises(RpoError, match="pull_target: Input should be 'absolute' or 'relative'"):
         HeuristicSampler(pull_target="absolut")

@@ -211,13 +211,13 @@ def test_oracle_contacts_follow_the_skill_conventions(scene):
 
 
 def test_unknown_settings_are_user_errors():
-    with pytest.raises(RpoError, match="unknown settings"):
+    with pytest.raises(RpoError, match="skill 'pull_right': invalid settings\n  - press: unknown setting"):
         _skill("pull_right", press=0.01)
-    with pytest.raises(RpoError, match="must be a float"):
+    with pytest.raises(RpoError, match="lift_height: Input should be a valid number"):
         _skill("pick_place", lift_height="high")
-    with pytest.raises(RpoError, match="unknown settings"):
+    with pytest.raises(RpoError, match="sampler 'oracle': invalid settings\n  - nope: unknown setting"):
         get_registry().create("sampler", "oracle", nope=1)
-    with pytest.raises(RpoError, match="unknown settings"):
+    with pytest.raises(RpoError, match="margins: unknown setting.*\n  - known settings: margin"):
         get_registry().create("precondition", "on_surface", margins=0.1)
     s = _skill("pick_place", lift_height=0.08)
     assert s.settings["lift_height"] == 0.08 and s.subgoal_space == "SE3" and s.arms == ("left", "right")
@@ -290,5 +290,7 @@ def test_preconditions():
     assert not region.check(on.transformed(se2_transform(0.0, 0.3, 0.0)), ctx).ok
     custom = reg.create("precondition", "reorient_region", x_range=[0.45, 0.5], y_range=[-0.1, 0.1])
     assert not custom.check(on, ctx).ok
-    with pytest.raises(RpoError):
+    with pytest.raises(RpoError, match="x_range: must have low < high"):
         reg.create("precondition", "reorient_region", x_range=[0.5, 0.4])
+    with pytest.raises(RpoError, match="y_range: must be two numbers"):
+        reg.create("precondition", "reorient_region", y_range=[0.1])
