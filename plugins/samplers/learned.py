@@ -1,112 +1,36 @@
 """The learned samplers ``gat_cvae`` and ``pointnet_cvae``: the paper's CVAE skill samplers
 (:mod:`rpo_framework.learning.models`), one trained model per skill.
 
-A call ``sample(cloud, skill, context, n)`` decodes ``n`` latents
-``z ~ N(0, I)`` (a torch generator seeded from ``context.rng``) in one batched forward
-pass on the cloud's ``points_ds`` (re-drawn from ``points`` when its size differs from
-the model's), then:
+A call ``sample(cloud, skill, context, n)`` runs in named steps:
 
-* **contacts** -- the GAT models predict one contact pose per point; each proposal uses
-  a randomly chosen one (paper, "CVAE Inference"; ``contact: mean`` averages them
-  instead). Positions are predicted relative to the cloud's centroid and mapped back to
-  the world frame.
-* **pull / push** (``skill.subgoal_space == "SE2"``) -- the predicted subgoal, a motion
-  about the centroid, projected to SE(2) with :func:`~rpo_framework.geometry.project_se2`.
-* **grasp-reorient / pick-place** (SE(3)) with a mask model -- the predicted mask is
-  thresholded and the masked points are registered with ICP onto the cloud of the target
-  surface (``context.surface_points[context.target_surface or cloud.surface]``, cropped
-  around the predicted position), so any surface works (table or shelf). ICP starts from
-  the predicted planar position with each initial rotation of ``icp_inits``: the paper's
-  forward pi/2 pitch (about the world y axis through the centroid: the top tips towards
-  +x), the predicted rotation, and the rotation turning the masked points' plane normal
-  down; the result whose cloud penetrates the surface least and whose masked points lie
-  closest to it is kept. A single plane cannot fix in-plane sliding, so the subgoal keeps
-  the *predicted planar translation* and takes rotation and height from ICP. Without a
-  surface cloud the subgoal is placed analytically on the surface's top face.
-* ``joint_trans`` models on SE(3) skills use the predicted transform directly (the
-  paper's ablation).
-* On the final step (``context.fixed_subgoal`` set) only the contacts are used; the
-  subgoal is the fixed one. The joint models tie contacts to the subgoal through the
-  latent, so ``fixed_subgoal_oversample`` (8) times ``n`` latents are decoded and the ``n``
-  whose own predicted subgoal is nearest the fixed one (rotation angle plus centroid
-  distance per 5 cm) give the contacts: contacts for a reorientation about another axis
-  rarely fit the required one.
+1. :meth:`~_CVAESampler._points` -- the cloud's ``points_ds`` (re-drawn from ``points`` when
+   its size differs from the model's);
+2. :meth:`~_CVAESampler._decode` -- ``n`` latents ``z ~ N(0, s^2 I)`` (``latent_scale``; a
+   torch generator seeded from ``context.rng``) decoded in one batched forward pass; on the
+   final step (``context.fixed_subgoal``) ``fixed_subgoal_oversample`` times as many, keeping
+   the ``n`` whose own subgoal is nearest the fixed one;
+3. :meth:`~_CVAESampler._contacts` -- one of the per-point contact predictions at random
+   (``contact: mean`` averages them) in the world frame, each palm turned flat onto the face
+   its normal meets (``align_contacts``);
+4. :meth:`~_CVAESampler._subgoals` -- the fixed subgoal on the final step; for pull / push
+   (SE(2)) the predicted motion projected to SE(2); for grasp-reorient / pick-place with a
+   mask model the thresholded mask registered with ICP onto the target surface's cloud
+   from each start of ``icp_inits`` (keeping the predicted planar translation), then
+   settled flat (``settle_subgoals``); ``joint_trans`` models' predicted transform as it is.
 
-Settings (all optional):
-
-``variant``
-    ``joint_mask`` (default), ``indep_mask`` or ``joint_trans`` (``gat_cvae`` only;
-    ``pointnet_cvae`` always loads ``pointnet``).
-``checkpoints``
-    Where the trained models are: a models folder holding run folders
-    ``<variant>/<skill>/`` (default :func:`rpo_framework.learning.default_models_dir`:
-    ``$RPO_MODELS_DIR``, else ``models/`` at the root of the source checkout), or a
-    mapping ``{skill: run folder or model card}`` (skills it does not name are looked up
-    in the default folder). Relative paths are resolved against the working directory, or,
-    where nothing is there, against the default models folder (``{grasp_reorient:
-    wide/joint_mask/grasp_reorient}`` names ``models/wide/joint_mask/grasp_reorient``
-    from anywhere).
-    ``rpo train --skill S --model V`` writes to the default run folder of ``S``.
-``mask_threshold`` (0.5), ``min_mask_points`` (6)
-    Points with a predicted probability above the threshold form the mask; when fewer
-    than ``min_mask_points`` do, the most probable ones are used.
-``contact`` (``random``), ``icp_inits`` (``[pitch, predicted, mask_normal]``),
-``icp_max_distance`` (0.02 m), ``icp_crop_radius`` (0.15 m).
-``icp_accept`` (0.0)
-    The initial rotations are tried in the order of their score before ICP (the score
-    the result is kept by: the fraction of the cloud under the surface plus ten times the
-    masked points' mean distance from it, in metres); the first whose registered score is
-    at most ``icp_accept`` is kept without trying the others. At 0 every initial rotation is
-    registered and the best kept. ``0.02`` (a 2 mm mean gap, nothing under the surface)
-    registers 1.8 instead of 3 starts per proposal on average: about 4 ms less per batch
-    of 15 (``benchmarks/sampler.py``), the same single-step grasp-reorient success within
-    one trial (56 against 57 of 114), but a different subgoal for about a quarter of the
-    proposals (another start that fits as well).
-``align_contacts`` (``true``), ``align_max_deg`` (45), ``align_max_distance`` (0.01 m)
-    Each predicted palm is turned, by the smallest rotation, so that its pad lies flat on
-    the cloud's surface: its normal becomes the outward normal of the face point its normal
-    line meets (searched 3 cm either side, as contact refinement does, on the object's
-    surface model :func:`~rpo_framework.geometry.object_surface`: Open3D normals and
-    segmented faces, once per observed object), when that point is within
-    ``align_max_distance`` of the line and the turn is at most ``align_max_deg``; otherwise
-    the palm stays as predicted. The network places contacts on the right faces, but its normals
-    are off by several degrees (median 6 deg on pick-place data, up to 30 deg on objects
-    larger than its data's), and a tilted flat palm touches a face with an edge: turn it off
-    (``false``) for the paper's sampler as it is.
-``settle_subgoals`` (``true``), ``settle_max_deg`` (15)
-    A registered grasp-reorient / pick-place subgoal is turned, by the smallest rotation
-    about the moved centroid, so that the face of the object's surface model it puts most
-    nearly face-down lies exactly flat on the surface, and lowered or raised onto it, when
-    that turn is at most ``settle_max_deg``; the planar position stays. ICP of a predicted
-    mask leaves the object a few degrees off flat (the mask holds points of neighbouring
-    faces), so the planned cloud after the step is tilted where the real object settles flat;
-    the next step's contacts, planned on that cloud, then meet the real faces tilted (on
-    ``tasks/grasp_pull.yaml`` the final pull slipped in 3 of 6 planner seeds without this and
-    in none with it). ``false`` is the paper's sampler as it is. The result is in
-    ``info["settled_deg"]``.
-``latent_scale`` (``1.0``)
-    Latents are drawn from ``N(0, s^2 I)`` with ``s = latent_scale``: the paper's prior at
-    1; above 1 the proposals spread wider (a sampling temperature). One number for every
-    skill, or a mapping ``{skill: s}`` (skills it does not name get 1), e.g.
-    ``{pull_right: 3}`` (the pull tasks' setting): the trained pull models' subgoals spread
-    about half as wide as their data's at 1.
-``torch_threads`` (``1``)
-    Intra-op threads for the forward pass (restored afterwards); ``None`` keeps torch's
-    setting. One thread is somewhat slower on an idle machine (about 20 instead of 15 ms
-    per 15 grasp-reorient proposals with ICP, ``benchmarks/sampler.py``) but does not stall
-    when other processes compete for the cores: planning ``tasks/pull_grasp.yaml`` for 60 s
-    beside a 2-worker ``rpo datagen`` drew 12,410 samples with one thread and 2,090 with
-    torch's default of two (sampling took 11 s and 53 s of the minute).
-
+Settings: :class:`CVAESettings` (``variant``: :class:`GATCVAESettings`,
+:class:`PointNetCVAESettings`), each setting with its default and meaning; what each does
+and the measurements behind the defaults are in ``docs/learning.md`` ("The samplers").
 Torch is imported on first use, so registering the plugin costs nothing.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
+from pydantic import Field, StrictBool, StrictInt, field_validator
 
 from rpo_framework import hookimpl
 from rpo_framework.cloud_cache import RootCache
@@ -117,27 +41,72 @@ from rpo_framework.geometry import (as_registration_target, centered_features, d
                                     transform_points)
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.learning import default_models_dir, default_run_dir
+from rpo_framework.settings import PluginSettings
 
 _ICP_INITS = ("pitch", "predicted", "mask_normal")
-_SETTINGS: dict[str, Any] = {
-    "variant": "joint_mask",
-    "checkpoints": None,
-    "mask_threshold": 0.5,
-    "min_mask_points": 6,
-    "contact": "random",
-    "icp_inits": list(_ICP_INITS),
-    "icp_max_distance": 0.02,
-    "icp_crop_radius": 0.15,
-    "icp_accept": 0.0,
-    "settle_subgoals": True,
-    "settle_max_deg": 15.0,
-    "torch_threads": 1,
-    "latent_scale": 1.0,
-    "fixed_subgoal_oversample": 8,
-    "align_contacts": True,
-    "align_max_deg": 45.0,
-    "align_max_distance": 0.01,
-}
+
+
+class CVAESettings(PluginSettings):
+    """The learned samplers' settings (``samplers.settings.gat_cvae`` in a task)."""
+
+    variant: str = Field("joint_mask", description="which trained model to load")
+    checkpoints: str | Path | dict[str, str | Path] | None = Field(None, description=(
+        "where the trained models are: a models folder with run folders <variant>/<skill>/ (default "
+        "$RPO_MODELS_DIR, else models/ at the source checkout's root), or a mapping {skill: run folder or model "
+        "card}; a relative path that does not exist from the working directory is looked up in the models folder"))
+    mask_threshold: float = Field(0.5, gt=0.0, lt=1.0, description="probability above which a point is in the mask")
+    min_mask_points: int = Field(6, ge=3, description="fewer masked points than this: use the most probable ones")
+    contact: Literal["random", "mean"] = Field(
+        "random", description="a random one of the per-point contact predictions, or their mean")
+    icp_inits: list[Literal["pitch", "predicted", "mask_normal"]] = Field(
+        list(_ICP_INITS), min_length=1, description="initial rotations ICP starts from")
+    icp_max_distance: float = Field(0.02, description="m, ICP correspondence distance")
+    icp_crop_radius: float = Field(0.15, description="m, surface points used around the predicted position")
+    icp_accept: float = Field(0.0, ge=0.0, description=(
+        "keep the first registration (starts tried best-first) whose score is at most this; 0: register every "
+        "start and keep the best"))
+    settle_subgoals: StrictBool = Field(True, description=(
+        "turn each registered subgoal so that the face it puts most nearly down lies flat on the surface"))
+    settle_max_deg: float = Field(15.0, gt=0.0, le=90.0, description="largest such turn, deg")
+    torch_threads: StrictInt | None = Field(
+        1, ge=1, description="intra-op threads of the forward pass (restored after); null keeps torch's setting")
+    latent_scale: float | dict[str, float] = Field(1.0, description=(
+        "latents drawn from N(0, s^2 I): 1 is the paper's prior; one number, or a mapping {skill: s} (skills not "
+        "named get 1)"))
+    fixed_subgoal_oversample: StrictInt = Field(8, ge=1, description=(
+        "on a step with a fixed subgoal, decode this many times n latents and keep the n whose own subgoal is "
+        "nearest it"))
+    align_contacts: StrictBool = Field(
+        True, description="turn each palm flat onto the face its normal line meets")
+    align_max_deg: float = Field(45.0, gt=0.0, le=180.0, description="largest such turn, deg")
+    align_max_distance: float = Field(
+        0.01, gt=0.0, description="m, the face point must lie this close to the palm's normal line")
+
+    @field_validator("checkpoints", mode="before")
+    @classmethod
+    def _folder_or_mapping(cls, v: Any) -> Any:
+        if v is not None and not isinstance(v, (str, Path, dict)):
+            raise ValueError("must be a folder or a mapping skill -> path")
+        return v
+
+    @field_validator("latent_scale", mode="before")
+    @classmethod
+    def _scale(cls, v: Any) -> Any:
+        for scale in (v.values() if isinstance(v, dict) else [v]):
+            if not 0.0 < _as_float(scale) <= 10.0:
+                raise ValueError(f"must be a number in (0, 10] or a mapping skill -> such a number, got {v!r}")
+        return v
+
+
+class GATCVAESettings(CVAESettings):
+    variant: Literal["joint_mask", "indep_mask", "joint_trans"] = Field(
+        "joint_mask", description="which trained model to load")
+
+
+class PointNetCVAESettings(CVAESettings):
+    variant: Literal["pointnet"] = Field("pointnet", description="which trained model to load (the only one)")
+
+
 #: How far along a predicted palm's normal (either side) the face it aligns to is searched.
 _ALIGN_SEARCH = 0.03
 #: The paper's initial rotation: a forward pi/2 pitch about the world y axis.
@@ -181,48 +150,10 @@ class _CVAESampler(Sampler):
 
     name: ClassVar[str]
     variants: ClassVar[tuple[str, ...]]
+    Settings = CVAESettings
 
     def __init__(self, **settings: Any):
-        unknown = set(settings) - set(_SETTINGS)
-        if unknown:
-            raise RpoError(f"{self.name} sampler: unknown settings {sorted(unknown)}; known: {sorted(_SETTINGS)}")
-        merged = {**_SETTINGS, "variant": self.variants[0], **settings}
-        if merged["variant"] not in self.variants:
-            raise RpoError(f"{self.name} sampler: variant must be one of {list(self.variants)}, "
-                           f"got {merged['variant']!r}")
-        if merged["contact"] not in ("random", "mean"):
-            raise RpoError(f"{self.name} sampler: contact must be 'random' or 'mean', got {merged['contact']!r}")
-        inits = list(merged["icp_inits"] or [])
-        if not inits or any(i not in _ICP_INITS for i in inits):
-            raise RpoError(f"{self.name} sampler: icp_inits must be a non-empty list of {list(_ICP_INITS)}")
-        if not 0.0 < float(merged["mask_threshold"]) < 1.0:
-            raise RpoError(f"{self.name} sampler: mask_threshold must be in (0, 1)")
-        if not _as_float(merged["icp_accept"]) >= 0.0:
-            raise RpoError(f"{self.name} sampler: icp_accept must be a number >= 0, got {merged['icp_accept']!r}")
-        if not isinstance(merged["settle_subgoals"], bool):
-            raise RpoError(f"{self.name} sampler: settle_subgoals must be true or false")
-        if not 0.0 < float(merged["settle_max_deg"]) <= 90.0:
-            raise RpoError(f"{self.name} sampler: settle_max_deg must be in (0, 90]")
-        if int(merged["min_mask_points"]) < 3:
-            raise RpoError(f"{self.name} sampler: min_mask_points must be at least 3")
-        scales = merged["latent_scale"]
-        for scale in (scales.values() if isinstance(scales, dict) else [scales]):
-            if not 0.0 < _as_float(scale) <= 10.0:
-                raise RpoError(f"{self.name} sampler: latent_scale must be a number in (0, 10] or a mapping "
-                               f"skill -> such a number, got {merged['latent_scale']!r}")
-        if not isinstance(merged["align_contacts"], bool):
-            raise RpoError(f"{self.name} sampler: align_contacts must be true or false")
-        if not 0.0 < float(merged["align_max_deg"]) <= 180.0 or not float(merged["align_max_distance"]) > 0.0:
-            raise RpoError(f"{self.name} sampler: align_max_deg must be in (0, 180] and align_max_distance positive")
-        if not isinstance(merged["fixed_subgoal_oversample"], int) or merged["fixed_subgoal_oversample"] < 1:
-            raise RpoError(f"{self.name} sampler: fixed_subgoal_oversample must be a positive integer")
-        threads = merged["torch_threads"]
-        if threads is not None and (not isinstance(threads, int) or threads < 1):
-            raise RpoError(f"{self.name} sampler: torch_threads must be a positive integer or null")
-        ck = merged["checkpoints"]
-        if ck is not None and not isinstance(ck, (str, Path, dict)):
-            raise RpoError(f"{self.name} sampler: checkpoints must be a folder or a mapping skill -> path")
-        super().__init__(**merged)
+        super().__init__(**settings)
         self._models: dict[str, tuple[Any, dict[str, Any]]] = {}
         self._surfaces: RootCache[Any] = RootCache(1)  # the planner works on one observed object at a time
 
@@ -274,18 +205,52 @@ class _CVAESampler(Sampler):
     def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
         if n <= 0:
             return []
-        import torch
-
         model, card = self._model(skill)
-        rng = context.rng
+        arms = list(card["arms"])
+        points, resampled = self._points(cloud, card, context.rng)
+        c = points.mean(axis=0)
+        out = self._decode(model, points, c, skill, context, n)
+        picks, T_pc = self._contacts(out["T_pc"], c, cloud, context.rng)
+        surface = context.target_surface or cloud.surface or "table"
+        subgoals = self._subgoals(out, points, c, cloud, skill, context, surface)
+        mask_prob = out.get("mask")
+        results: list[SkillParams] = []
+        for i, (T_o, mask, extra) in enumerate(subgoals):
+            info: dict[str, Any] = {"sampler": self.name, "variant": self.settings["variant"],
+                                    "contact_index": int(picks[i]), **extra}
+            if mask_prob is not None:
+                info["mask_prob"] = mask_prob[i]
+            if resampled:
+                info["mask_points"] = points  # the mask indexes these, not cloud.points_ds
+            results.append(SkillParams(T_o=T_o, T_pc={a: T_pc[i, j] for j, a in enumerate(arms)}, mask=mask,
+                                       target_surface=surface, info=info))
+        return results
+
+    # ------------------------------------------------------------------ sampling steps
+
+    @staticmethod
+    def _points(cloud: CloudState, card: dict[str, Any], rng: np.random.Generator) -> tuple[np.ndarray, bool]:
+        """The model's input cloud: ``cloud.points_ds``, or ``points`` re-drawn to the
+        model's size when that differs (then ``True``)."""
         n_points = int(card.get("n_points") or len(cloud.points_ds))
         points = np.asarray(cloud.points_ds, float)
         resampled = points.shape != (n_points, 3)
         if resampled:
             points = downsample_uniform(cloud.points, n_points, rng)
-        c = points.mean(axis=0)
+        return points, resampled
+
+    def _decode(self, model: Any, points: np.ndarray, c: np.ndarray, skill: Skill, context: SampleContext,
+                n: int) -> dict[str, np.ndarray]:
+        """``n`` proposals of the network in one forward pass, centred at ``c``: ``T_o``,
+        ``T_pc`` (n, P, A, 7) and, for mask models, ``mask``. With a fixed subgoal,
+        ``fixed_subgoal_oversample`` times as many are decoded and the ``n`` whose own
+        subgoal is nearest it kept (the joint models tie contacts to the subgoal)."""
+        import torch
+
+        from rpo_framework.learning.data import subgoal_from_centred
+
         x_bar = torch.as_tensor(centered_features(points), dtype=torch.float32)
-        generator = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
+        generator = torch.Generator().manual_seed(int(context.rng.integers(0, 2**63 - 1)))
         threads, previous = self.settings["torch_threads"], torch.get_num_threads()
         if threads is not None:
             torch.set_num_threads(threads)
@@ -298,21 +263,25 @@ class _CVAESampler(Sampler):
         finally:
             if threads is not None:
                 torch.set_num_threads(previous)
-
-        from rpo_framework.learning.data import contact_from_centred, subgoal_from_centred
-
         if m > n:  # keep the latents whose own subgoal is nearest the fixed one: their contacts suit it
             out = {k: v[_nearest_subgoals(subgoal_from_centred(out["T_o"], c), np.asarray(fixed, float), c, n)]
                    for k, v in out.items()}
+        return out
 
-        arms = list(card["arms"])
-        T_pc_all = out["T_pc"]  # (n, P, A, 7)
-        P = T_pc_all.shape[1]
+    def _contacts(self, T_pc_all: np.ndarray, c: np.ndarray, cloud: CloudState,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Each proposal's palm poses (n, A, 4, 4) in the world frame from the per-point
+        predictions ``T_pc_all`` (n, P, A, 7): a random point's (its index in ``picks``)
+        or, with ``contact: mean``, their average (index -1); aligned to the cloud's faces
+        with ``align_contacts``."""
+        from rpo_framework.learning.data import contact_from_centred
+
+        n, P, n_arms = T_pc_all.shape[:3]
         if self.settings["contact"] == "mean" and P > 1:
             picks = np.full(n, -1)
-            chosen = np.empty((n, len(arms), 7))
+            chosen = np.empty((n, n_arms, 7))
             for i in range(n):
-                for j in range(len(arms)):
+                for j in range(n_arms):
                     chosen[i, j, :3] = T_pc_all[i, :, j, :3].mean(axis=0)
                     chosen[i, j, 3:] = _average_quaternion(T_pc_all[i, :, j, 3:])
         else:
@@ -321,43 +290,49 @@ class _CVAESampler(Sampler):
         T_pc = contact_from_centred(chosen, c)  # (n, A, 4, 4)
         if self.settings["align_contacts"]:
             T_pc = self._align_contacts(T_pc, cloud)
+        return picks, T_pc
 
-        surface = context.target_surface or cloud.surface or "table"
+    def _subgoals(self, out: dict[str, np.ndarray], points: np.ndarray, c: np.ndarray, cloud: CloudState,
+                  skill: Skill, context: SampleContext, surface: str) -> list[tuple[np.ndarray, Any, dict]]:
+        """``(T_o, mask, info)`` of every proposal: the fixed subgoal (with its geometric
+        mask), an SE(2) projection for planar skills, a mask registered onto ``surface``
+        (:meth:`_registered_subgoals`), or the predicted transform as it is."""
+        from rpo_framework.learning.data import subgoal_from_centred
+
+        n, mask_prob = len(out["T_pc"]), out.get("mask")
+        if context.fixed_subgoal is not None:
+            return [(T_o, self._geometric_mask(T_o, points, context, surface), {})
+                    for T_o in (np.asarray(context.fixed_subgoal, float) for _ in range(n))]
+        if getattr(skill, "subgoal_space", "SE3") == "SE2":
+            cxy = np.array([c[0], c[1], 0.0])
+            return [(_translation(cxy) @ project_se2(from_pose7(out["T_o"][i])) @ _translation(-cxy),
+                     None if mask_prob is None else mask_prob[i] > self.settings["mask_threshold"], {})
+                    for i in range(n)]
+        if mask_prob is not None:
+            return self._registered_subgoals(out, points, c, cloud, context, surface)
+        return [(subgoal_from_centred(out["T_o"][i], c), None, {}) for i in range(n)]
+
+    def _registered_subgoals(self, out: dict[str, np.ndarray], points: np.ndarray, c: np.ndarray,
+                             cloud: CloudState, context: SampleContext,
+                             surface: str) -> list[tuple[np.ndarray, np.ndarray, dict]]:
+        """SE(3) subgoals from the predicted masks: each registered with ICP onto the
+        surface's cloud around its predicted position (:meth:`_register_mask`) and settled
+        flat (``settle_subgoals``, :meth:`_settler`)."""
+        from rpo_framework.learning.data import subgoal_from_centred
+
         target = context.surface_points.get(surface)  # the surface's cloud, if it was observed
-        mask_prob = out.get("mask")
-        crop = settle = None  # the surface cloud around a point and the subgoal settling: once per batch
-        results: list[SkillParams] = []
-        for i in range(n):
-            info: dict[str, Any] = {"sampler": self.name, "variant": self.settings["variant"],
-                                    "contact_index": int(picks[i])}
-            mask = None
-            if context.fixed_subgoal is not None:
-                T_o = np.asarray(context.fixed_subgoal, float)
-                mask = self._geometric_mask(T_o, points, context, surface)
-            elif getattr(skill, "subgoal_space", "SE3") == "SE2":
-                cxy = np.array([c[0], c[1], 0.0])
-                T_o = _translation(cxy) @ project_se2(from_pose7(out["T_o"][i])) @ _translation(-cxy)
-                if mask_prob is not None:
-                    mask = mask_prob[i] > self.settings["mask_threshold"]
-            elif mask_prob is not None:
-                if crop is None:  # every proposal's subgoal, and the planar positions of the centroid
-                    preds = subgoal_from_centred(out["T_o"], c)
-                    xys = (np.einsum("nij,j->ni", preds[:, :3, :3], c) + preds[:, :3, 3])[:, :2]
-                    crop = self._cropper(target, xys)
-                    if self.settings["settle_subgoals"]:  # the surface model in the cloud's frame
-                        settle = self._settler(cloud, self._surface_height(context, surface, target))
-                T_o, mask, reg = self._register_mask(points, c, preds[i], mask_prob[i], context, surface, crop)
-                if settle is not None:
-                    T_o, reg["settled_deg"] = settle(T_o)
-                info.update(reg)
-            else:
-                T_o = subgoal_from_centred(out["T_o"][i], c)
-            if mask_prob is not None:
-                info["mask_prob"] = mask_prob[i]
-            if resampled:
-                info["mask_points"] = points  # the mask indexes these, not cloud.points_ds
-            results.append(SkillParams(T_o=T_o, T_pc={a: T_pc[i, j] for j, a in enumerate(arms)}, mask=mask,
-                                       target_surface=surface, info=info))
+        preds = subgoal_from_centred(out["T_o"], c)
+        xys = (np.einsum("nij,j->ni", preds[:, :3, :3], c) + preds[:, :3, 3])[:, :2]  # predicted centroid positions
+        crop = self._cropper(target, xys)  # the surface cloud around a point: once per batch
+        settle = None
+        if self.settings["settle_subgoals"]:  # the surface model in the cloud's frame
+            settle = self._settler(cloud, self._surface_height(context, surface, target))
+        results = []
+        for i in range(len(preds)):
+            T_o, mask, reg = self._register_mask(points, c, preds[i], out["mask"][i], context, surface, crop)
+            if settle is not None:
+                T_o, reg["settled_deg"] = settle(T_o)
+            results.append((T_o, mask, reg))
         return results
 
     def _surface(self, cloud: CloudState):
@@ -537,6 +512,7 @@ class GATCVAESampler(_CVAESampler):
 
     name = "gat_cvae"
     variants = ("joint_mask", "indep_mask", "joint_trans")
+    Settings = GATCVAESettings
 
 
 class PointNetCVAESampler(_CVAESampler):
@@ -544,6 +520,7 @@ class PointNetCVAESampler(_CVAESampler):
 
     name = "pointnet_cvae"
     variants = ("pointnet",)
+    Settings = PointNetCVAESettings
 
 
 @hookimpl

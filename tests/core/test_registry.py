@@ -115,6 +115,7 @@ def test_task_settings_are_checked_with_their_yaml_paths():
     with pytest.raises(RpoError) as exc:
         load_task("tasks/pull_grasp.yaml", ["samplers.settings.heuristic.palm_angles=many",
                                             "skill_settings.pull_right.speeed=1",
+                                            "samplers.settings.gat_cvae.mask_threshold=2",
                                             "preconditions.grasp_reorient=[{name: reorient_region, "
                                             "settings: {x_range: [0.5, 0.4]}}]"],
                   registry=Registry())
@@ -123,6 +124,7 @@ def test_task_settings_are_checked_with_their_yaml_paths():
            "an integer" in problems
     assert "skill_settings.pull_right.speeed: unknown setting (check the spelling)" in problems
     assert any(p.startswith("skill_settings.pull_right: known settings: press_depth, ") for p in problems)
+    assert "samplers.settings.gat_cvae.mask_threshold: Input should be less than 1" in problems
     assert "preconditions.grasp_reorient.0.settings.x_range: must have low < high" in problems
     assert load_task("tasks/pull_grasp.yaml", registry=Registry()).name == "pull_grasp"
 

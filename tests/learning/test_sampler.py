@@ -223,7 +223,7 @@ def test_settled_subgoals_put_a_face_flat_on_the_surface(trained_models):
 
 
 def test_settings_are_validated():
-    with pytest.raises(RpoError, match="unknown settings"):
+    with pytest.raises(RpoError, match="variants: unknown setting"):
         GATCVAESampler(variants="joint_mask")
     with pytest.raises(RpoError, match="variant"):
         GATCVAESampler(variant="pointnet")
@@ -233,7 +233,14 @@ def test_settings_are_validated():
         GATCVAESampler(icp_inits=["guess"])
     with pytest.raises(RpoError, match="contact"):
         GATCVAESampler(contact="first")
+    with pytest.raises(RpoError, match="latent_scale: must be a number in"):
+        GATCVAESampler(latent_scale={"pull_right": 0})
+    with pytest.raises(RpoError, match="checkpoints: must be a folder or a mapping"):
+        GATCVAESampler(checkpoints=3)
+    with pytest.raises(RpoError, match="mask_threshold: Input should be less than 1"):
+        GATCVAESampler(mask_threshold=1.5)
     assert PointNetCVAESampler().settings["variant"] == "pointnet"
+    assert GATCVAESampler(latent_scale={"pull_right": 3}).latent_scale("pull_right") == 3.0
 
 
 def test_torch_threads_are_restored(trained_models):
