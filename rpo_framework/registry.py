@@ -4,16 +4,20 @@ Built-in plugins (``rpo_plugins.*``) are declared in rpo's own ``pyproject.toml`
 as a third-party package declares its own, so both travel the same path. A plugin module
 that fails to import is recorded by name with the reason and the others still load.
 
-Set ``RPO_DISABLE_PLUGIN_AUTOLOAD=1`` to load no entry points (tests register their own).
+Hooks are called through pluggy (``pm.hook``), so ``pm.add_hookcall_monitoring`` sees
+every call. Set ``RPO_DISABLE_PLUGIN_AUTOLOAD=1`` to load no entry points (tests register
+their own) and ``RPO_TRACE_PLUGINS=1`` to print every hook call, its implementations and
+their results to stderr (datasette's ``DATASETTE_TRACE_PLUGINS``).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import traceback
 from dataclasses import dataclass
 from importlib import metadata
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import pluggy
 
@@ -71,6 +75,8 @@ class Registry:
     def __init__(self, load_entry_points: bool | None = None, plugins: Iterable[Any] = ()):
         self.pm = pluggy.PluginManager(hookspecs.PROJECT)
         self.pm.add_hookspecs(hookspecs)
+        if os.environ.get("RPO_TRACE_PLUGINS"):
+            trace_hook_calls(self.pm)
         self.errors: list[PluginError] = []
         self._dist: dict[int, tuple[str, str]] = {}
         if load_entry_points is None:
@@ -108,10 +114,13 @@ class Registry:
     def _build_index(self) -> dict[str, dict[str, PluginInfo]]:
         index: dict[str, dict[str, PluginInfo]] = {k: {} for k in KINDS}
         for kind, hook in _HOOKS.items():
-            caller = getattr(self.pm.hook, hook)
-            for impl in caller.get_hookimpls():
+            impls = getattr(self.pm.hook, hook).get_hookimpls()
+            for impl in impls:
+                # through pluggy, one plugin at a time: monitoring sees the call, and the
+                # classes are known to come from this plugin
+                only = self.pm.subset_hook_caller(hook, [i.plugin for i in impls if i.plugin is not impl.plugin])
                 try:
-                    classes = impl.function() or []
+                    classes = [cls for result in only() for cls in (result or [])]
                 except Exception as exc:
                     self.errors.append(PluginError(impl.plugin_name, "?", f"plugin {impl.plugin_name!r} failed in {hook}: {exc}"))
                     continue
@@ -173,6 +182,30 @@ class Registry:
 
     def plugins(self) -> list[PluginInfo]:
         return [info for kind in KINDS for _, info in sorted(self.index[kind].items())]
+
+
+def trace_hook_calls(pm: pluggy.PluginManager, stream: Any = None) -> Callable[[], None]:
+    """Print every hook call of ``pm`` to ``stream`` (default stderr): the hook, the
+    plugins implementing it, and what they returned (or raised). Returns the undo
+    function of :meth:`pluggy.PluginManager.add_hookcall_monitoring`."""
+
+    def out(text: str) -> None:
+        print(text, file=stream or sys.stderr, flush=True)
+
+    def before(hook_name: str, hook_impls: list, kwargs: dict) -> None:
+        args = ", ".join(f"{k}={v!r}" for k, v in kwargs.items())
+        out(f"rpo hook {hook_name}({args}): {', '.join(i.plugin_name for i in hook_impls) or 'no implementations'}")
+
+    def after(outcome: Any, hook_name: str, hook_impls: list, kwargs: dict) -> None:
+        if outcome.exception is not None:
+            out(f"rpo hook {hook_name} raised {type(outcome.exception).__name__}: {outcome.exception}")
+            return
+        results = outcome.get_result()
+        shown = [[getattr(c, "__qualname__", repr(c)) for c in r] if isinstance(r, list) else repr(r)
+                 for r in (results if isinstance(results, list) else [results])]
+        out(f"rpo hook {hook_name} -> {shown}")
+
+    return pm.add_hookcall_monitoring(before, after)
 
 
 def _kind(kind: str) -> str:

@@ -97,6 +97,51 @@ def test_version_and_help(capsys):
         assert "Usage" in capsys.readouterr().out
 
 
+def test_hooks_are_called_through_pluggy_so_monitoring_sees_them():
+    reg = Registry(load_entry_points=False, plugins=[doubles])
+    calls = []
+    undo = reg.pm.add_hookcall_monitoring(
+        lambda name, impls, kwargs: calls.append((name, [i.plugin_name for i in impls])),
+        lambda outcome, name, impls, kwargs: calls.append((name, outcome.get_result())))
+    assert reg.names("skill") == ["planar"]
+    undo()
+    hooks = [c[0] for c in calls]
+    assert set(hooks) == {"rpo_register_backends", "rpo_register_skills", "rpo_register_samplers",
+                          "rpo_register_preconditions"}
+    assert ("rpo_register_skills", [[doubles.PlanarSkill]]) in calls
+    assert ("rpo_register_skills", [reg.pm.get_name(doubles)]) in calls
+
+
+def test_rpo_trace_plugins_traces_every_hook_call_to_stderr(monkeypatch, capsys):
+    monkeypatch.setenv("RPO_TRACE_PLUGINS", "1")
+    reg = Registry(load_entry_points=False, plugins=[doubles])
+    reg.names("sampler")
+    err = capsys.readouterr().err
+    assert "rpo hook rpo_register_samplers(): " in err
+    assert "rpo hook rpo_register_samplers -> [['RandomPlanarSampler', 'SlowSampler']]" in err
+    monkeypatch.delenv("RPO_TRACE_PLUGINS")
+    Registry(load_entry_points=False, plugins=[doubles]).names("sampler")
+    assert "rpo hook" not in capsys.readouterr().err
+
+
+def test_a_raising_hook_is_traced_and_recorded_by_name(capsys):
+    import io
+
+    from rpo_framework.registry import trace_hook_calls
+
+    class Broken:
+        @hookimpl
+        def rpo_register_skills(self):
+            raise ValueError("boom")
+
+    reg = Registry(load_entry_points=False, plugins=[doubles, Broken()])
+    out = io.StringIO()
+    trace_hook_calls(reg.pm, out)
+    assert reg.names("skill") == ["planar"]
+    assert "rpo_register_skills raised ValueError: boom" in out.getvalue()
+    assert any("failed in rpo_register_skills: boom" in e.error for e in reg.errors)
+
+
 def test_plugins_json_shows_each_settings_schema(capsys):
     assert main(["plugins", "--json"]) == 0
     data = {(d["kind"], d["name"]): d for d in json.loads(capsys.readouterr().out)}
