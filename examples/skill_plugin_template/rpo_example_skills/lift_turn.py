@@ -6,13 +6,22 @@ approach, press, lift, carry, place, release and retract, how to check FeasibleM
 two stages and how to execute in physics. A skill only says which arms it uses, what kind
 of subgoal it takes, which preconditions apply by default, its settings, and the object's
 keyframes between the identity and ``T_o``.
+
+Settings (:class:`LiftTurnSettings`): those of rpo's lifting skills, with a lower
+``lift_height`` (3 cm) and ``max_turn_deg`` (90).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from pydantic import Field
 
-from rpo_framework.skills_base import LiftPalmSkill, planar_about
+from rpo_framework.skills_base import LiftPalmSkill, LiftSkillSettings, planar_about
+
+
+class LiftTurnSettings(LiftSkillSettings):
+    lift_height: float = Field(0.03, description="m the carrying height is above the higher of start and goal")
+    max_turn_deg: float = Field(90.0, description="largest turn about the vertical, deg")
 
 
 class LiftTurn(LiftPalmSkill):
@@ -22,7 +31,7 @@ class LiftTurn(LiftPalmSkill):
     arms = ("left", "right")
     subgoal_space = "SE2"
     default_preconditions = ["reorient_region"]
-    SETTINGS = {**LiftPalmSkill.SETTINGS, "lift_height": 0.03, "max_turn_deg": 90.0}
+    Settings = LiftTurnSettings
 
     def object_keyframes(self, T_o, cloud, backend):
         turn = np.degrees(abs(np.arctan2(T_o[1, 0], T_o[0, 0])))
