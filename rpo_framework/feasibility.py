@@ -68,11 +68,6 @@ Pair = tuple[str, str]
 LIMIT_SAFETY = 0.1
 
 
-def palm_name(arm: str) -> str:
-    """Collision-group name of an arm's palm (``"palm_left"`` / ``"palm_right"``)."""
-    return f"palm_{arm}"
-
-
 # --------------------------------------------------------------------------- motion model
 
 
@@ -1033,6 +1028,5 @@ __all__ = [
     "manipulability",
     "numerical_jacobian",
     "object_clear_of_surfaces",
-    "palm_name",
     "solve_ik",
 ]

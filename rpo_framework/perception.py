@@ -26,26 +26,18 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from importlib import resources
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from .geometry import downsample_uniform
 from .interfaces import Observation
+from .robot import robot_config
 
 #: Voxel size (metres) of the fused dense object cloud.
 OBJECT_VOXEL = 0.003
 #: Voxel size (metres) of the fused surface clouds (flat and large: a coarser grid).
 SURFACE_VOXEL = 0.01
-
-
-@functools.lru_cache(maxsize=1)
-def robot_config() -> dict[str, Any]:
-    """The run-time robot facts (``rpo_framework/assets/yumi_palms.yaml``)."""
-    text = resources.files("rpo_framework").joinpath("assets", "yumi_palms.yaml").read_text()
-    return yaml.safe_load(text)
 
 
 # ------------------------------------------------------------------------------ cameras

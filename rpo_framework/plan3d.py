@@ -7,7 +7,7 @@ Nodes under the scene's root (``world``):
 * one node per planned step, named ``step_<i>_<skill>`` (``i`` from 1), holding
   ``step_<i>_<skill>_cloud``, the object's planned cloud after the step (points in the
   step's colour), and ``step_<i>_<skill>_palm_<arm>``, a box the size of the palm's pad
-  (:data:`rpo_framework.palm.PALM_BOXES`) at each planned contact pose ``T_pc``, in a
+  (:data:`rpo_framework.robot.PALM_BOXES`) at each planned contact pose ``T_pc``, in a
   darker shade of the same colour.
 
 World frame, metres, z up, as everywhere in rpo. Any glTF viewer opens it (Blender, the
@@ -60,7 +60,7 @@ def _surface_box(s: Any) -> Any:
 
 def _palm_box(T_pc: np.ndarray, rgb: Any) -> Any:
     from .geometry import make_transform
-    from .palm import PALM_BOXES
+    from .robot import PALM_BOXES
 
     lo, hi = np.array([b[0] for b in PALM_BOXES[0]]), np.array([b[1] for b in PALM_BOXES[0]])
     return _box(hi - lo, np.asarray(T_pc, float) @ make_transform(p=(lo + hi) / 2), rgb)

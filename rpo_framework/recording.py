@@ -39,7 +39,7 @@ T_DECIMALS = 4
 
 def joint_names() -> list[str]:
     """The 14 arm joints in the order of ``JointTrajectory.q`` (left arm, then right)."""
-    from .perception import robot_config
+    from .robot import robot_config
 
     order = robot_config()["arm_joint_order"]
     return [*order["left"], *order["right"]]

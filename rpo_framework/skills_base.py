@@ -62,12 +62,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import RpoError
-from .feasibility import (EXEC_JUMP, CartesianMotion, FeasibilitySettings, MotionSegment, check_motion, palm_name)
+from .feasibility import EXEC_JUMP, CartesianMotion, FeasibilitySettings, MotionSegment, check_motion
 from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotation_about, slerp_rotations,
                        transform_points)
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import interpolate_path
+from .robot import along_normal, compliance_travel as _description_travel, palm_name
 
 __all__ = [
     "COMMON_SETTINGS",
@@ -76,7 +77,6 @@ __all__ = [
     "MotionSegment",
     "PalmSkill",
     "PlanarPalmSkill",
-    "along_normal",
     "compliance_travel",
     "interpolate_poses",
     "object_frame_path",
@@ -130,14 +130,6 @@ COMMON_SETTINGS: dict[str, Any] = {
 # ----------------------------------------------------------------------------- SE(3) helpers
 
 
-def along_normal(T: np.ndarray, d: float) -> np.ndarray:
-    """The tip pose ``T`` moved by ``d`` along its own ``+y`` (away from the object for
-    ``d > 0``, into it for ``d < 0``)."""
-    out = np.array(T, float)
-    out[:3, 3] += d * out[:3, 1]
-    return out
-
-
 def interpolate_poses(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
     """``n + 1`` poses from ``A`` to ``B`` (both included): linear translation, slerp."""
     n = max(1, int(n))
@@ -187,42 +179,16 @@ def planar_about(T_o: np.ndarray, center: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------- compliance
 
 
-_TRAVEL_CACHE: dict[str, float] = {}
-
-
 def compliance_travel(robot: Robot, arm: str) -> float:
     """How far (m) the palm of ``arm`` gives way along its normal before it is rigid.
 
-    Uses ``robot.compliance_travel(arm)`` when the robot has it; otherwise the summed upper
-    limits of the arm's compliance joints (palm and gel, from the project's robot
-    description); 7.5 mm when neither is available.
+    Uses ``robot.compliance_travel(arm)`` when the robot has it; otherwise the robot
+    description's (:func:`rpo_framework.robot.compliance_travel`).
     """
     fn = getattr(robot, "compliance_travel", None)
     if callable(fn):
         return float(fn(arm))
-    if arm not in _TRAVEL_CACHE:
-        _TRAVEL_CACHE[arm] = _travel_from_description(arm)
-    return _TRAVEL_CACHE[arm]
-
-
-def _travel_from_description(arm: str) -> float:
-    import xml.etree.ElementTree as ET
-    from importlib import resources
-
-    import yaml
-
-    try:
-        assets = resources.files("rpo_framework").joinpath("assets")
-        cfg = yaml.safe_load(assets.joinpath("yumi_palms.yaml").read_text())
-        names = set(cfg["compliance"]["joints"][arm])
-        root = ET.fromstring(assets.joinpath(cfg["urdf"]).read_text())
-        total = 0.0
-        for joint in root.iter("joint"):
-            if joint.get("name") in names and joint.get("type") == "prismatic":
-                total += float(joint.find("limit").get("upper"))
-        return total if total > 0 else 0.0075
-    except Exception:  # no description in this installation: the facts' palm travel
-        return 0.0075
+    return _description_travel(arm)
 
 
 # ---------------------------------------------------------------------- contact refinement

@@ -3,8 +3,6 @@
 Both simulator backends (:mod:`~rpo_plugins.backends.pybullet_backend`,
 :mod:`~rpo_plugins.backends.sapien_backend`) build on this module:
 
-* the robot description as text (:func:`urdf_text`, :func:`kinematic_urdf`,
-  :func:`absolute_mesh_paths`);
 * :class:`ArmChain`, the batched damped-least-squares IK of one arm (:func:`arm_chain`; its loop is
   compiled with numba in :mod:`~rpo_plugins.backends._ik_kernel`);
 * :class:`ChainRobot`, the part of a :class:`~rpo_framework.interfaces.Robot` that needs no
@@ -17,8 +15,9 @@ Both simulator backends (:mod:`~rpo_plugins.backends.pybullet_backend`,
   geometry of raised box surfaces and their legs (:func:`box_surface_geometry`) and the
   object's centre of mass (:func:`object_com`).
 
-The camera models, depth-to-point conversion, noise and fusion are in
-:mod:`rpo_framework.perception`; OMPL planning is in :mod:`rpo_framework.motion`.
+The robot description (URDF text, facts) is :mod:`rpo_framework.robot`; the camera models,
+depth-to-point conversion, noise and fusion are in :mod:`rpo_framework.perception`; OMPL
+planning is in :mod:`rpo_framework.motion`.
 """
 
 from __future__ import annotations
@@ -26,11 +25,8 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
-import re
 import xml.etree.ElementTree as ET
 from contextlib import contextmanager
-from importlib import resources
-from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
@@ -39,7 +35,7 @@ from rpo_framework.geometry import make_transform, matrix_to_quat, pose_error, r
 from rpo_framework.errors import RpoError
 from rpo_framework.interfaces import Backend, CollisionReport, Robot
 from rpo_framework.motion import interpolate_path, plan_joint_path
-from rpo_framework.perception import robot_config
+from rpo_framework.robot import robot_config, urdf_text
 from rpo_framework.task import TABLE_TOP_Z, Bottle, MeshShape
 
 ARM_NAMES = ("left", "right")
@@ -64,39 +60,6 @@ SETTLE_LIN, SETTLE_ANG = 2e-3, 2e-2
 #: Legs of raised box surfaces: side length (m) and inset from the top's edge (m).
 LEG_SIZE, LEG_INSET = 0.02, 0.01
 
-
-
-# ------------------------------------------------------------------- robot description
-
-
-def urdf_text() -> str:
-    """The project's robot description (``rpo_framework/assets/yumi_palms.urdf``) as text."""
-    return resources.files("rpo_framework").joinpath("assets", robot_config()["urdf"]).read_text()
-
-
-def absolute_mesh_paths(text: str) -> str:
-    """The robot description with its relative mesh file names (``meshes/*.obj`` beside
-    the URDF) made absolute, for a copy written elsewhere (the backends load the robot from
-    a temporary directory)."""
-    assets = Path(str(resources.files("rpo_framework").joinpath("assets")))
-
-    def absolute(m: re.Match) -> str:
-        path = assets / m.group(2)
-        if not path.is_file():
-            raise RuntimeError(f"robot description: mesh {m.group(2)!r} not found in {assets}")
-        return f'{m.group(1)}"{path.as_posix()}"'
-
-    return re.sub(r'(<mesh filename=)"(?!/|package://)([^"]+)"', absolute, text)
-
-
-def kinematic_urdf(text: str) -> str:
-    """The robot with its palm and gel joints fixed at 0 (a query world's copy)."""
-    cfg = robot_config()["compliance"]["joints"]
-    for name in [*cfg["left"], *cfg["right"]]:
-        text, n = re.subn(rf'(<joint name="{name}" type=)"prismatic"', r'\1"fixed"', text)
-        if n != 1:
-            raise RuntimeError(f"robot description has no prismatic joint {name!r}")
-    return text
 
 
 # ------------------------------------------------------------------------ numerical IK

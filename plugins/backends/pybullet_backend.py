@@ -21,10 +21,10 @@ Beyond the :class:`~rpo_framework.interfaces.Robot` interface, :class:`PybulletR
 offers ``ik(..., restarts=, avoid_collisions=, q_other=, allow=, check_object=)``,
 ``plan_transit(..., allow=, seed=, simplify=)``, ``jacobian(arm, q_arm)``,
 ``compliance_travel(arm)``, ``link_pose(link, q)`` and the context manager
-``object_at(T)`` (collision queries against a hypothetical object pose). What does not
-depend on pybullet (the numpy IK, IK restarts, path checks, OMPL transit planning, the time
-parametrisation of ``execute``) is shared with the SAPIEN backend in
-:mod:`rpo_plugins.backends._common`.
+``object_at(T)`` (collision queries against a hypothetical object pose). The IK with its
+restarts is the arm chains' (:mod:`rpo_framework.kinematics`); what else does not depend on
+pybullet (path checks, OMPL transit planning, the time parametrisation of ``execute``) is
+shared with the SAPIEN backend in :mod:`rpo_plugins.backends._common`.
 """
 
 from __future__ import annotations
@@ -44,7 +44,8 @@ from rpo_framework import hookimpl
 from rpo_framework.errors import BackendUnavailable, RpoError
 from rpo_framework.geometry import invert, make_transform, matrix_to_quat, pose_error
 from rpo_framework.interfaces import ExecutionResult, JointTrajectory, Observation
-from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
+from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera
+from rpo_framework.robot import absolute_mesh_paths, kinematic_urdf, robot_config, urdf_text
 from rpo_framework.task import Bottle, Cuboid, Cylinder, MeshShape
 
 from ._common import (  # noqa: F401  (constants re-exported for callers of this module)
@@ -52,8 +53,6 @@ from ._common import (  # noqa: F401  (constants re-exported for callers of this
     APPROACH_SPEED,
     ARM_NAMES,
     COLLISION_TOLERANCE,
-    IK_TOL_DEG,
-    IK_TOL_M,
     SETTLE_ANG,
     SETTLE_LIMIT_S,
     SETTLE_LIN,
@@ -61,17 +60,12 @@ from ._common import (  # noqa: F401  (constants re-exported for callers of this
     SETTLE_MIN_S,
     SETTLE_TOL,
     TRACK_TOL,
-    ArmChain,
     ChainRobot,
-    absolute_mesh_paths,
-    arm_chain,
     box_surface_geometry,
     check_trajectory,
     execution_targets,
-    kinematic_urdf,
     object_com,
     robot_pair,
-    urdf_text,
 )
 from ._gui import HINT as GUI_HINT, RealTimePacer, x11_problem
 
@@ -121,10 +115,6 @@ def rpo_register_backends():
 
 
 # ------------------------------------------------------------------------------- helpers
-
-
-_urdf_text, _kinematic_urdf = urdf_text, kinematic_urdf
-_ArmChain, _arm_chain = ArmChain, arm_chain  # the IK now lives in _common (shared with sapien)
 
 
 def _pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
@@ -204,9 +194,9 @@ class _World:
         cfg = robot_config()
 
         # ---------------------------------------------------------------- robot
-        text = _urdf_text()
+        text = urdf_text()
         urdf = tmpdir / ("yumi_palms_kinematic.urdf" if kinematic else "yumi_palms.urdf")
-        urdf.write_text(absolute_mesh_paths(_kinematic_urdf(text) if kinematic else text))
+        urdf.write_text(absolute_mesh_paths(kinematic_urdf(text) if kinematic else text))
         # Each arm link's and body slab's mesh is loaded as one convex hull (pybullet's default
         # for a URDF mesh collision: no VHACD, no concave trimesh; GJK/EPA contacts, with
         # bullet's 1 mm hull margin on top of the meshes' padding). URDF_INITIALIZE_SAT_FEATURES

@@ -81,7 +81,8 @@ from rpo_framework import hookimpl
 from rpo_framework.errors import BackendUnavailable, RpoError
 from rpo_framework.geometry import invert, make_transform, pose_error
 from rpo_framework.interfaces import ExecutionResult, JointTrajectory, Observation
-from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
+from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera
+from rpo_framework.robot import absolute_mesh_paths, kinematic_urdf, robot_config, urdf_text
 from rpo_framework.task import Bottle, Cuboid, Cylinder, MeshShape
 
 from ._common import (
@@ -96,13 +97,10 @@ from ._common import (
     SETTLE_TOL,
     TRACK_TOL,
     ChainRobot,
-    absolute_mesh_paths,
     box_surface_geometry,
     check_trajectory,
     execution_targets,
-    kinematic_urdf,
     robot_pair,
-    urdf_text,
 )
 from ._gui import HINT as GUI_HINT, RealTimePacer, display_problem
 

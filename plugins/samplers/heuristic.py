@@ -44,7 +44,7 @@ from rpo_framework.geometry import (ObjectSurface, icp, invert, make_transform, 
                                     rotation_about, rotation_between, transform_points, transform_vectors)
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import in_plane_fronts, palm_frame, palms_clear
+from rpo_framework.robot import in_plane_fronts, palm_frame, palms_clear
 
 _SETTINGS = {
     "max_translation": 0.15,  # m, push subgoals (and pulls with pull_target "relative")

@@ -58,7 +58,7 @@ from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import in_plane_fronts, palm_frame, palms_clear
+from rpo_framework.robot import in_plane_fronts, palm_frame, palms_clear
 
 _SETTINGS: dict[str, Any] = {
     "max_translation": None,  # m, pull subgoals: None = an absolute target anywhere in the workspace

@@ -16,7 +16,8 @@ from rpo_framework.errors import RpoError
 from rpo_framework.geometry import box_surface_points, make_transform, pose_error, rotation_about, se2_transform
 from rpo_framework.interfaces import CloudState, FailureMode, SampleContext, SkillParams
 from rpo_framework.registry import get_registry
-from rpo_framework.skills_base import along_normal, object_frame_path, planar_about, refine_contact
+from rpo_framework.robot import along_normal
+from rpo_framework.skills_base import object_frame_path, planar_about, refine_contact
 from rpo_framework.task import Surface, parse_task
 
 SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
