@@ -16,16 +16,17 @@ body, each other and the object, except the intended palm-object contacts. Failu
 without any IK solution is :attr:`~rpo_framework.interfaces.FailureMode.INFEASIBLE_PATH`
 (at stage 1). The IK here is global and collision-aware: the robot's own (local) IK from
 the home configuration first, then, when that fails or collides, distinct solutions of a
-batched damped-least-squares IK on an :class:`ArmModel` identified from ``robot.fk``
-(polished and verified by the robot's IK), preferring solutions away from joint limits;
-for two arms, combinations in order of rank.
+batched damped-least-squares IK seeded from the library of an
+:class:`~rpo_framework.kinematics.ArmModel` identified from ``robot.fk`` (polished and
+verified by the robot's IK; :func:`rpo_framework.kinematics.ik_candidates`), preferring
+solutions away from joint limits; for two arms, combinations in order of rank.
 
 Stage 2 (only when stage 1 passes): IK along the whole Cartesian path, each waypoint seeded
 from the previous one (the robot's local IK, like MoveIt's cartesian path), rejecting joint
 jumps larger than ``max_joint_jump`` between consecutive waypoints (a branch switch),
 joint limits, a minimum Yoshikawa manipulability ``sqrt(det(J J^T))`` against
-singularities (the robot's ``jacobian(arm, q)`` when it offers one, else the identified
-model's, else finite differences of FK), robot collisions along the path (with the object
+singularities (the identified arm model's Jacobians, in one batch per segment; for an arm
+that cannot be identified, ``robot.jacobian(arm, q)`` or finite differences of FK), robot collisions along the path (with the object
 moved along its path while it is carried) and, for segments that carry the object through
 the air, the object's own clearance from the support surfaces. When tracking a segment
 fails, it is retried with seeds interpolated towards IK solutions at the segment's far
@@ -40,7 +41,7 @@ tracking failure.
 
 The check leaves the world exactly as it found it: collision queries see the object where
 the motion puts it through the robot's ``object_at(T)`` override when it has one (the
-pybullet backend answers queries in a separate kinematic world), otherwise the object is
+shipped backends answer queries in a separate kinematic world), otherwise the object is
 teleported inside a ``snapshot()``/``restore()`` pair; the robot queries (``ik``, ``fk``,
 ``in_collision``) do not change the simulated state. The joint-space result is stored on
 the segments (``segment.q``) and returned as ``Feasibility.motion`` so that execution
@@ -50,22 +51,17 @@ densifies them.
 
 from __future__ import annotations
 
-import inspect
 import itertools
-import weakref
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
 from .geometry import invert, slerp_rotations, transform_points
 from .interfaces import Backend, FailureMode, Feasibility, Robot
+from .kinematics import ik_candidates, local_ik, manipulability_batch
 
 Pair = tuple[str, str]
-
-#: IK solutions with a joint closer than this (rad) to a limit are tried last: a path
-#: starting there can hardly move.
-LIMIT_SAFETY = 0.1
 
 
 # --------------------------------------------------------------------------- motion model
@@ -205,314 +201,6 @@ class FeasibilitySettings:
     layer_starts: int = 3
 
 
-# ------------------------------------------------------------------------------- helpers
-
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    W = np.zeros(w.shape[:-1] + (3, 3))
-    W[..., 0, 1], W[..., 0, 2], W[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    W[..., 1, 0], W[..., 2, 0], W[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    return W
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products over the last axis (``np.cross`` is slow for small batches)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
-
-
-def _poe(S: np.ndarray, W: np.ndarray, WW: np.ndarray, M: np.ndarray,
-         q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Product-of-exponentials FK and geometric Jacobians, one chain per row: screw axes
-    ``S`` ``(B, n, 6)``, their skew matrices ``W`` and squares ``WW`` ``(B, n, 3, 3)``,
-    home poses ``M`` ``(B, 4, 4)``, joints ``q`` ``(B, n)``."""
-    B, n = q.shape
-    s, c, t = np.sin(q)[..., None, None], np.cos(q)[..., None, None], q[..., None, None]
-    E = np.zeros((B, n, 4, 4))
-    E[..., :3, :3] = np.eye(3) + s * W + (1 - c) * WW
-    G = t * np.eye(3) + (1 - c) * W + (t - s) * WW
-    E[..., :3, 3] = np.einsum("bnij,bnj->bni", G, S[..., 3:])
-    E[..., 3, 3] = 1.0
-    T = np.repeat(np.eye(4)[None], B, axis=0)
-    ws, vs = [], []
-    for j in range(n):
-        R, p = T[:, :3, :3], T[:, :3, 3]
-        w = np.einsum("bij,bj->bi", R, S[:, j, :3])
-        ws.append(w)
-        vs.append(np.einsum("bij,bj->bi", R, S[:, j, 3:]) + _cross(p, w))
-        T = T @ E[:, j]
-    T = T @ M
-    w, v = np.stack(ws, 1), np.stack(vs, 1)  # (B, n, 3)
-    lin = v + _cross(w, np.broadcast_to(T[:, None, :3, 3], w.shape))
-    return T, np.concatenate([np.swapaxes(lin, 1, 2), np.swapaxes(w, 1, 2)], axis=1)
-
-
-def _rotation_error(R_target: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """World-frame rotation vectors ``log(R_target R^T)`` for batches ``(..., 3, 3)``."""
-    E = R_target @ np.swapaxes(R, -1, -2)
-    v = 0.5 * np.stack([E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0], E[..., 1, 0] - E[..., 0, 1]], -1)
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
-    c = (np.trace(E, axis1=-2, axis2=-1)[..., None] - 1.0) / 2.0
-    ang = np.arctan2(s, c)
-    return np.where(s > 1e-12, v / np.maximum(s, 1e-12) * ang, v)
-
-
-class ArmModel:
-    """Product-of-exponentials kinematics of one arm, identified from ``robot.fk``.
-
-    FK is ``exp([S_1] q_1) ... exp([S_7] q_7) M`` with ``M = fk(0)``; each screw axis
-    ``S_j`` is recovered from the tip poses at ``q_j = ±0.5, ±1`` rad (rotation axis from
-    the relative rotation, a point on the axis by least squares). Any serial arm of
-    revolute joints is identified exactly; :meth:`identify` verifies the model against
-    ``robot.fk`` at random configurations and returns ``None`` when it does not match.
-    The model gives batched FK and geometric Jacobians (``(B, 6, 7)``, linear rows first)
-    and a batched damped-least-squares IK used to find IK solutions far from any seed
-    (the robot's own IK is local); its answers are always polished and verified by the
-    robot's IK.
-    """
-
-    def __init__(self, S: np.ndarray, M: np.ndarray, lower: np.ndarray, upper: np.ndarray, n_seeds: int = 31,
-                 library_size: int = 4096):
-        self.S, self.M = np.asarray(S, float), np.asarray(M, float)
-        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
-        self.n = len(self.S)
-        self._W = _skew(self.S[:, :3])
-        self._WW = self._W @ self._W
-        rng = np.random.default_rng(7)  # fixed: IK answers are deterministic
-        mid = (self.lower + self.upper) / 2
-        span = (self.upper - self.lower) / 2
-        self.spread_seeds = np.clip(mid + span * rng.uniform(-0.9, 0.9, (n_seeds, self.n)), self.lower, self.upper)
-        # a library of configurations and their tip poses: seeds near a target pose converge
-        # in a few iterations (random seeds rarely do)
-        self.lib_q = np.clip(mid + span * rng.uniform(-0.95, 0.95, (library_size, self.n)), self.lower, self.upper)
-        T_lib = np.concatenate([self.fk(self.lib_q[i:i + 512]) for i in range(0, library_size, 512)])
-        self.lib_p, self.lib_R = T_lib[:, :3, 3], T_lib[:, :3, :3].reshape(-1, 9)
-
-    def nearest_seeds(self, T: np.ndarray, k: int) -> np.ndarray:
-        """The ``k`` library configurations whose tip poses are nearest to ``T`` (position
-        in metres plus 0.1 times the Frobenius distance of the rotations)."""
-        T = np.asarray(T, float)
-        dp, dR = self.lib_p - T[:3, 3], self.lib_R - T[:3, :3].ravel()
-        d = np.sqrt(np.einsum("ij,ij->i", dp, dp)) + 0.1 * np.sqrt(np.einsum("ij,ij->i", dR, dR))
-        k = min(k, len(d))
-        idx = np.argpartition(d, k - 1)[:k]
-        return self.lib_q[idx[np.argsort(d[idx], kind="stable")]]
-
-    @classmethod
-    def identify(cls, robot: Robot, arm: str, tol: float = 1e-5) -> "ArmModel | None":
-        from scipy.spatial.transform import Rotation
-
-        lo, hi = robot.joint_limits()
-        sl = robot.arm_slice(arm)
-        lo, hi = np.asarray(lo, float)[sl], np.asarray(hi, float)[sl]
-        n = len(lo)
-        q0 = np.zeros(n)
-        M = robot.fk(arm, q0)
-        M_inv = invert(M)
-        S = np.zeros((n, 6))
-        for j in range(n):
-            A, b, ws = [], [], []
-            for th in (-1.0, -0.5, 0.5, 1.0):
-                dq = q0.copy()
-                dq[j] = th
-                E = robot.fk(arm, dq) @ M_inv
-                ws.append(Rotation.from_matrix(E[:3, :3]).as_rotvec() / th)
-                A.append(np.eye(3) - E[:3, :3])
-                b.append(E[:3, 3])
-            w = np.mean(ws, axis=0)
-            if np.linalg.norm(w) < 0.5:
-                return None  # not a revolute joint
-            w /= np.linalg.norm(w)
-            p = np.linalg.lstsq(np.concatenate(A), np.concatenate(b), rcond=None)[0]
-            S[j, :3], S[j, 3:] = w, -np.cross(w, p)
-        model = cls(S, M, lo, hi)
-        rng = np.random.default_rng(3)
-        for _ in range(4):
-            q = rng.uniform(lo, hi)
-            if np.max(np.abs(model.fk(q)[0] - robot.fk(arm, q))) > tol:
-                return None
-        return model
-
-    def fk_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Tip poses ``(B, 4, 4)`` and geometric Jacobians ``(B, 6, 7)`` for ``q`` ``(B, 7)``."""
-        q = np.atleast_2d(np.asarray(q, float))
-        B = len(q)
-        return _poe(np.broadcast_to(self.S, (B,) + self.S.shape), np.broadcast_to(self._W, (B,) + self._W.shape),
-                    np.broadcast_to(self._WW, (B,) + self._WW.shape), np.broadcast_to(self.M, (B, 4, 4)), q)
-
-    def fk(self, q: np.ndarray) -> np.ndarray:
-        return self.fk_jacobian(q)[0]
-
-    def centered(self, q: np.ndarray) -> np.ndarray:
-        """``q`` with every joint whose range spans more than a turn moved by whole turns
-        to the value nearest the middle of its range (same tip pose, most room to turn)."""
-        q = np.array(q, float)
-        mid = (self.lower + self.upper) / 2
-        wraps = (self.upper - self.lower) > 2 * np.pi
-        if wraps.any():
-            k = np.round((q[..., wraps] - mid[wraps]) / (2 * np.pi))
-            shifted = q[..., wraps] - 2 * np.pi * k
-            ok = (shifted >= self.lower[wraps]) & (shifted <= self.upper[wraps])
-            q[..., wraps] = np.where(ok, shifted, q[..., wraps])
-        return q
-
-    def limit_margin(self, q: np.ndarray) -> np.ndarray:
-        """Smallest distance (rad) of any joint to its limits, per row of ``q``."""
-        q = np.atleast_2d(q)
-        return np.min(np.minimum(q - self.lower, self.upper - q), axis=1)
-
-    def manipulability(self, q: np.ndarray) -> np.ndarray:
-        """Yoshikawa measure ``sqrt(det(J J^T))`` for each row of ``q`` ``(B, 7)``."""
-        _, J = self.fk_jacobian(q)
-        return np.sqrt(np.maximum(np.linalg.det(J @ np.swapaxes(J, 1, 2)), 0.0))
-
-    def ik(self, T: np.ndarray, seeds: np.ndarray, iters: int = 40, extra_iters: int = 6, damping: float = 0.05,
-           max_step: float = 0.3, tol_m: float = 1e-4, tol_rad: float = 1e-3,
-           solver: Callable[..., np.ndarray] | None = None) -> np.ndarray:
-        """Batched damped-least-squares IK from every row of ``seeds``, clamped to the
-        limits. Once a seed converges the others get ``extra_iters`` more iterations.
-        Returns the distinct converged solutions ``(K, 7)``, closest to ``seeds[0]``
-        first (``K = 0`` when none converged). ``solver(T, seeds, iters, patience)``, a
-        robot's own batched solver (``robot.ik_batch``), replaces the model's iterations."""
-        seeds = np.clip(np.atleast_2d(np.asarray(seeds, float)), self.lower, self.upper)
-        T = np.asarray(T, float)
-        if solver is not None:
-            return self.rank(solver(T, seeds, iters + extra_iters, extra_iters), seeds[0])
-        q = seeds.copy()
-        I6 = damping ** 2 * np.eye(6)
-        stop_at = iters
-        done = np.zeros(len(q), bool)
-        for it in range(iters + extra_iters):
-            Tq, J = self.fk_jacobian(q)
-            e = np.concatenate([T[:3, 3] - Tq[:, :3, 3], _rotation_error(T[:3, :3], Tq[:, :3, :3])], axis=1)
-            done = (np.linalg.norm(e[:, :3], axis=1) < tol_m) & (np.linalg.norm(e[:, 3:], axis=1) < tol_rad)
-            if done.any() and stop_at == iters:
-                stop_at = min(iters, it + extra_iters)
-            if it >= stop_at or done.all():
-                break
-            A = J @ np.swapaxes(J, 1, 2) + I6
-            dq = np.einsum("bji,bj->bi", J, np.linalg.solve(A, e[..., None])[..., 0])
-            dq *= np.minimum(1.0, max_step / np.maximum(np.abs(dq).max(axis=1, keepdims=True), 1e-12))
-            dq[done] = 0.0
-            q = np.clip(q + dq, self.lower, self.upper)
-        return self.rank(q[done], seeds[0])
-
-    def rank(self, sols: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """Distinct IK solutions ``sols`` (K, 7), centred (:meth:`centered`), nearest to
-        ``ref`` first and those on a joint limit last."""
-        sols = self.centered(np.asarray(sols, float).reshape(-1, self.n))
-        if len(sols) == 0:
-            return sols
-        # nearest to the first seed first, solutions on a joint limit last
-        near_limit = self.limit_margin(sols) < LIMIT_SAFETY
-        sols = sols[np.lexsort((np.max(np.abs(sols - ref), axis=1), near_limit))]
-        # greedy: a solution is kept when it differs (> 0.05 rad in some joint) from every
-        # kept one before it
-        close = np.max(np.abs(sols[:, None] - sols[None]), axis=2) <= 0.05
-        keep = np.zeros(len(sols), bool)
-        for i in range(len(sols)):
-            keep[i] = not np.any(close[i, :i] & keep[:i])
-        return sols[keep]
-
-
-_MODELS: "weakref.WeakKeyDictionary[Robot, dict[str, ArmModel | None]]" = weakref.WeakKeyDictionary()
-
-
-_MODELS_BY_KEY: dict[Any, ArmModel | None] = {}
-
-
-def arm_model(robot: Robot, arm: str) -> ArmModel | None:
-    """The identified :class:`ArmModel` of ``robot``'s ``arm``, or ``None`` when the
-    robot's FK is not that of a revolute serial arm.
-
-    Cached per robot, and across robots by ``robot.kinematics_key`` when the robot has one
-    (a hashable that is equal for robots with the same kinematics and joint limits: the
-    shipped backends give one per robot description, so a new scene does not identify
-    its arms again)."""
-    key = getattr(robot, "kinematics_key", None)
-    if key is not None:
-        if (key, arm) not in _MODELS_BY_KEY:
-            _MODELS_BY_KEY[(key, arm)] = ArmModel.identify(robot, arm)
-        return _MODELS_BY_KEY[(key, arm)]
-    try:
-        models = _MODELS.setdefault(robot, {})
-    except TypeError:  # robot objects that cannot be weakly referenced: no cache
-        models = {}
-    if arm not in models:
-        models[arm] = ArmModel.identify(robot, arm)
-    return models[arm]
-
-
-#: Library seeds (nearest to the target pose) of the global IK in :func:`ik_candidates`.
-N_LIBRARY_SEEDS = 40
-
-
-def ik_candidates(robot: Robot, arm: str, T: np.ndarray, seed: np.ndarray,
-                  max_candidates: int = 8) -> Iterator[np.ndarray]:
-    """Distinct IK solutions of ``arm`` at ``T``, nearest to ``seed`` first, found globally.
-
-    Yields the robot's own (local) IK answer from ``seed`` first; only when more are asked
-    for, the identified :class:`ArmModel` runs a batched IK from ``seed`` and spread-out
-    seeds, and the robot's IK polishes and verifies each distinct answer (so every yielded
-    solution satisfies the robot's IK contract).
-    """
-    seed = np.asarray(seed, float)
-    found: list[np.ndarray] = []
-
-    def new(q: np.ndarray) -> bool:
-        return all(np.max(np.abs(q - f)) > 0.05 for f in found)
-
-    model = arm_model(robot, arm)
-    local = _local_ik(robot, arm, T, seed)
-    if local is not None and model is not None:
-        local = model.centered(local)
-    deferred = None
-    if local is not None:
-        if model is not None and model.limit_margin(local)[0] < LIMIT_SAFETY:
-            deferred = local  # on a joint limit: offered after the solutions that are not
-        else:
-            found.append(local)
-            yield local
-    if model is not None:
-        batch = getattr(robot, "ik_batch", None)
-        solver = (lambda T_, Q_, it, pat: batch(arm, T_, Q_, it, pat)) if callable(batch) else None
-        # a robot whose batched solutions already satisfy its IK contract needs no polish
-        exact = solver is not None and bool(getattr(robot, "ik_batch_exact", lambda a: False)(arm))
-        for guess in model.ik(T, np.vstack([seed, model.nearest_seeds(T, N_LIBRARY_SEEDS)]), solver=solver):
-            if len(found) >= max_candidates:
-                return
-            if not new(guess):
-                continue
-            q = guess if exact else _local_ik(robot, arm, T, guess)
-            if q is not None:
-                q = model.centered(q)
-            if q is not None and new(q):
-                if deferred is not None and model.limit_margin(q)[0] < LIMIT_SAFETY and new(deferred):
-                    found.append(deferred)
-                    yield deferred
-                    deferred = None
-                found.append(q)
-                yield q
-    if deferred is not None and new(deferred) and len(found) < max_candidates:
-        yield deferred
-
-
-def solve_ik(robot: Robot, arm: str, T: np.ndarray, seed: np.ndarray,
-             valid: Callable[[np.ndarray], bool] | None = None, max_candidates: int = 8) -> np.ndarray | None:
-    """The first of :func:`ik_candidates` that is ``valid`` (e.g. collision-free); when
-    solutions exist but none is valid, the nearest one; ``None`` when there is none."""
-    first = None
-    for q in ik_candidates(robot, arm, T, seed, max_candidates):
-        if valid is None or valid(q):
-            return q
-        if first is None:
-            first = q
-    return first
-
-
 class _FreeConfigurations:
     """Collision-free configurations of several arms at given tip poses, best first.
 
@@ -579,69 +267,6 @@ class _FreeConfigurations:
                 yield q
 
 
-_LOCAL_IK_KW: dict[type, dict] = {}
-
-
-def _local_ik(robot: Robot, arm: str, T: np.ndarray, seed: np.ndarray) -> np.ndarray | None:
-    """The robot's IK from ``seed`` only (no restarts from other seeds where the robot's
-    ``ik`` takes a ``restarts`` keyword, as the pybullet robot does)."""
-    kw = _LOCAL_IK_KW.get(type(robot))
-    if kw is None:
-        try:
-            params = inspect.signature(robot.ik).parameters
-        except (TypeError, ValueError):
-            params = {}
-        kw = {"restarts": 0} if "restarts" in params else {}
-        _LOCAL_IK_KW[type(robot)] = kw
-    q = robot.ik(arm, T, seed, **kw)
-    return None if q is None else np.asarray(q, float)
-
-
-def manipulability(robot: Robot, arm: str, q_arm: np.ndarray, fd_step: float = 1e-4) -> float:
-    """Yoshikawa manipulability ``sqrt(det(J J^T))`` of ``arm`` at ``q_arm`` (7,).
-
-    Uses ``robot.jacobian(arm, q_arm)`` (6x7, linear rows first) when the robot provides
-    it, the identified :class:`ArmModel` otherwise, or a forward-difference Jacobian of
-    ``robot.fk`` when the arm cannot be identified.
-    """
-    jac = getattr(robot, "jacobian", None)
-    if callable(jac):
-        J = np.asarray(jac(arm, q_arm), float)
-    else:
-        model = arm_model(robot, arm)
-        if model is not None:
-            return float(model.manipulability(np.asarray(q_arm, float)[None])[0])
-        J = numerical_jacobian(robot, arm, q_arm, fd_step)
-    return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
-
-
-def _manipulability_batch(robot: Robot, arm: str, Q: np.ndarray, fd_step: float) -> np.ndarray:
-    """Manipulability of every row of ``Q``: in one batched call of the identified
-    :class:`ArmModel` (exact for a revolute arm, verified against ``robot.fk``), else one
-    Jacobian per row."""
-    model = arm_model(robot, arm)
-    if model is not None:
-        return model.manipulability(Q)
-    return np.array([manipulability(robot, arm, q, fd_step) for q in Q])
-
-
-def numerical_jacobian(robot: Robot, arm: str, q_arm: np.ndarray, h: float = 1e-4) -> np.ndarray:
-    """6x7 geometric Jacobian of the tip (world frame, linear rows first) by central
-    differences of ``robot.fk``."""
-    q_arm = np.asarray(q_arm, float)
-    J = np.empty((6, len(q_arm)))
-    for j in range(len(q_arm)):
-        dq = q_arm.copy()
-        dq[j] += h
-        Tp = robot.fk(arm, dq)
-        dq[j] -= 2 * h
-        Tm = robot.fk(arm, dq)
-        J[:3, j] = (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
-        dR = Tp[:3, :3] @ Tm[:3, :3].T
-        J[3:, j] = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (4.0 * h)
-    return J
-
-
 def _surface_boxes(backend: Backend) -> list[tuple[np.ndarray, np.ndarray]]:
     """(inverse top-frame pose, half extents incl. thickness below the top) per surface."""
     out = []
@@ -680,16 +305,16 @@ def object_clear_of_surfaces(points: np.ndarray, poses: np.ndarray, start_pose: 
 class _World:
     """Places the object for collision queries and puts everything back on exit.
 
-    A robot that offers ``object_at(T)`` (a context manager under which its collision
-    queries see the object at ``T``, as the pybullet backend's query world does) is used
-    as is: the simulated world is never touched. Otherwise the object is teleported with
-    ``set_object_pose`` inside a ``snapshot()``/``restore()`` pair.
+    A robot whose ``object_at(T)`` gives a context manager (under which its collision
+    queries see the object at ``T``, as the shipped backends' query worlds do) is used as
+    is: the simulated world is never touched. Otherwise (``None``, the
+    :meth:`Robot.object_at` default) the object is teleported with ``set_object_pose``
+    inside a ``snapshot()``/``restore()`` pair.
     """
 
     def __init__(self, backend: Backend, robot: Robot):
         self.backend = backend
         self.robot = robot
-        self._override = getattr(robot, "object_at", None)
         self._ctx = None
         self._snapshot = None
         self._current = None
@@ -703,10 +328,11 @@ class _World:
         if self._current is not None and np.array_equal(T, self._current):
             return
         self._current = T.copy()
-        if callable(self._override):
+        ctx = self.robot.object_at(T)
+        if ctx is not None:
             if self._ctx is not None:
                 self._ctx.__exit__(None, None, None)
-            self._ctx = self._override(T)
+            self._ctx = ctx
             self._ctx.__enter__()
             return
         if self._snapshot is None:
@@ -831,7 +457,7 @@ def _path(motion: CartesianMotion, robot: Robot, world: _World, backend: Backend
         W = len(Q)
         ks = np.array(sorted(set(range(0, W, max(1, st.manipulability_stride))) | {W - 1}))
         for arm in arms:
-            m = _manipulability_batch(robot, arm, Q[ks][:, robot.arm_slice(arm)], st.fd_step)
+            m = manipulability_batch(robot, arm, Q[ks][:, robot.arm_slice(arm)], st.fd_step)
             if np.min(m) < st.min_manipulability:
                 k = int(ks[int(np.argmin(m))])
                 return Feasibility.failure(FailureMode.INFEASIBLE_PATH,
@@ -882,8 +508,7 @@ def _track(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarr
     before, or, given ``toward`` (a configuration at the far end), from the joint-space
     interpolation between ``prev`` and ``toward``. Returns ``(W, 14)`` or a reason."""
     W = seg.n_waypoints
-    # a robot's ``ik_local(poses, seeds)``: the local IK of several arms at once
-    many = getattr(robot, "ik_local", None) if len(arms) > 1 else None
+    many = len(arms) > 1  # the local IK of several arms in one call (``robot.ik_local``)
     Q = np.repeat(np.asarray(prev, float)[None], W, axis=0)
     idxs = list(range(1, W)) if direction > 0 else list(range(W - 2, -1, -1))
     q_prev = np.asarray(prev, float)
@@ -894,11 +519,11 @@ def _track(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: np.ndarr
         else:
             seed = q_prev
         q_k = q_prev.copy()
-        if many is not None:  # all arms in one batched solve
-            sols = many({a: seg.palm[a][k] for a in arms}, {a: seed[robot.arm_slice(a)] for a in arms})
+        if many:  # all arms in one batched solve
+            sols = robot.ik_local({a: seg.palm[a][k] for a in arms}, {a: seed[robot.arm_slice(a)] for a in arms})
         for arm in arms:
             sl = robot.arm_slice(arm)
-            q = sols[arm] if many is not None else _local_ik(robot, arm, seg.palm[arm][k], seed[sl])
+            q = sols[arm] if many else local_ik(robot, arm, seg.palm[arm][k], seed[sl])
             if q is None:
                 return f"{seg.label}: {arm} waypoint {k}/{W - 1} has no IK solution"
             q_k[sl] = q
@@ -926,7 +551,7 @@ def _densifies(robot: Robot, arm: str, A: np.ndarray, B: np.ndarray, qa: np.ndar
         T[:3, :3] = rots[n]
         T[:3, 3] = (1 - fn) * A[:3, 3] + fn * B[:3, 3]
         q_lin = (1 - fn) * qa + fn * qb
-        sol = _local_ik(robot, arm, T, q_prev)
+        sol = local_ik(robot, arm, T, q_prev)
         if sol is None or np.max(np.abs(sol - q_lin)) >= EXEC_JUMP:
             return False
         q_prev = sol
@@ -959,7 +584,7 @@ def _track_layers(robot: Robot, arms: Sequence[str], seg: MotionSegment, prev: n
         k_prev = near
         for k in idxs:
             T = seg.palm[arm][k]
-            cands = [_local_ik(robot, arm, T, q) for q in nodes]
+            cands = [local_ik(robot, arm, T, q) for q in nodes]
             cands += list(itertools.islice(ik_candidates(robot, arm, T, nodes[0], st.layer_global + 1),
                                            st.layer_global + 1))
             found: list[tuple[float, np.ndarray, int]] = []
@@ -1017,16 +642,10 @@ def _pairs(rep: Any) -> str:
 
 
 __all__ = [
-    "ArmModel",
     "CartesianMotion",
+    "EXEC_JUMP",
     "FeasibilitySettings",
-    "LIMIT_SAFETY",
     "MotionSegment",
-    "arm_model",
     "check_motion",
-    "ik_candidates",
-    "manipulability",
-    "numerical_jacobian",
     "object_clear_of_surfaces",
-    "solve_ik",
 ]

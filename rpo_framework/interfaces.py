@@ -18,7 +18,7 @@ from __future__ import annotations
 import abc
 import enum
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Literal, Sequence
+from typing import Any, Callable, ClassVar, ContextManager, Hashable, Literal, Sequence
 
 import numpy as np
 
@@ -189,22 +189,18 @@ class Robot(abc.ABC):
     A configuration ``q`` is a ``(14,)`` array: left arm joints then right arm joints
     (``arm_slice(arm)`` selects one arm). The palm compliance joints are not part of it.
 
-    Optional extras that FeasibleMotion and the skills use when a robot has them (both
-    shipped backends do), each with a slower fallback otherwise:
-
-    * ``ik(arm, T, seed, restarts=0)`` -- a purely local solve from ``seed``;
-    * ``jacobian(arm, q_arm)`` -- the (6, 7) geometric Jacobian (else identified from FK);
-    * ``object_at(T)`` -- a context manager under which collision queries see the object
-      at ``T`` (else the object is teleported inside ``snapshot()``/``restore()``);
-    * ``compliance_travel(arm)`` -- the palm compliance's travel in metres;
-    * ``ik_local(poses, seeds)`` -- local IK of several arms in one call (``{arm: q or None}``);
-    * ``ik_batch(arm, T, seeds, iters, patience)`` -- batched damped least squares from many
-      seeds, the converged rows (unverified);
-    * ``kinematics_key`` -- a hashable, equal for robots with the same kinematics and limits
-      (FeasibleMotion identifies each arm once per key instead of once per scene).
+    Besides the abstract queries, a robot has optional capabilities that FeasibleMotion and
+    the skills use (see "optional capabilities" below): each is declared here with a
+    default that works for any robot (slower, or answering that the robot cannot), and a
+    robot overrides those it can do better (both shipped backends override all of them).
     """
 
     arms: ClassVar[tuple[str, ...]] = ARMS
+
+    #: A hashable, equal for robots with the same kinematics and joint limits (FeasibleMotion
+    #: identifies each arm's :class:`~rpo_framework.kinematics.ArmModel` once per key instead
+    #: of once per robot object). By default ``None``: no sharing across robots.
+    kinematics_key: Hashable | None = None
 
     @staticmethod
     def arm_slice(arm: str) -> slice:
@@ -247,6 +243,60 @@ class Robot(abc.ABC):
                      timeout: float = 2.0, check_object: bool = True) -> np.ndarray | None:
         """Collision-free joint path ``(T, 14)`` moving only ``arm`` (OMPL RRTConnect and
         simplification); ``None`` when none is found within ``timeout``."""
+
+    # ------------------------------------------------------------ optional capabilities
+
+    def ik_seeded(self, arm: str, T_tip: np.ndarray, seed: np.ndarray) -> np.ndarray | None:
+        """A purely local IK solve from ``seed`` (no restarts from other seeds), which
+        FeasibleMotion tracks Cartesian paths with. By default :meth:`ik` from ``seed``."""
+        return self.ik(arm, T_tip, seed)
+
+    def ik_local(self, poses: dict[str, np.ndarray],
+                 seeds: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
+        """:meth:`ik_seeded` of several arms (``{arm: q or None}``), which a robot may solve
+        in one batched call. By default one :meth:`ik_seeded` per arm."""
+        return {arm: self.ik_seeded(arm, poses[arm], seeds[arm]) for arm in poses}
+
+    def ik_batch(self, arm: str, T_tip: np.ndarray, seeds: np.ndarray, iters: int = 46,
+                 patience: int = 6) -> np.ndarray:
+        """Batched damped least squares towards ``T_tip`` from every row of ``seeds``
+        ``(B, 7)``: the converged configurations ``(K, 7)`` in seed order, not verified
+        (FeasibleMotion's global IK polishes each with :meth:`ik_seeded` unless
+        :meth:`ik_batch_exact`). Once a row converges the others get ``patience`` more
+        iterations, ``iters`` in all. By default the numpy solver of the arm's identified
+        :class:`~rpo_framework.kinematics.ArmModel` (only called for arms that have one)."""
+        from .kinematics import arm_model
+
+        model = arm_model(self, arm)
+        if model is None:
+            raise NotImplementedError(f"ik_batch: the {arm} arm's kinematics could not be identified from fk")
+        return model.solve(T_tip, seeds, iters - patience, patience)
+
+    def ik_batch_exact(self, arm: str) -> bool:
+        """Whether every configuration :meth:`ik_batch` returns is one :meth:`ik_seeded`
+        would return unchanged (so it needs no polishing). By default ``False``."""
+        return False
+
+    def jacobian(self, arm: str, q_arm: np.ndarray) -> np.ndarray | None:
+        """The ``(6, 7)`` geometric Jacobian of the tip at ``q_arm`` (world frame, linear
+        rows first). By default ``None``: callers use the arm's identified
+        :class:`~rpo_framework.kinematics.ArmModel`, or finite differences of :meth:`fk`."""
+        return None
+
+    def object_at(self, T: np.ndarray) -> ContextManager[None] | None:
+        """A context manager under which collision queries see the object at world pose
+        ``T`` instead of where it is. By default ``None``: this robot's queries always see
+        the simulated object, and FeasibleMotion moves it (``Backend.set_object_pose``)
+        inside a ``snapshot()``/``restore()`` pair instead."""
+        return None
+
+    def compliance_travel(self, arm: str) -> float:
+        """How far (m) the palm of ``arm`` gives way along its normal before it is rigid.
+        By default the project's robot description's
+        (:func:`rpo_framework.robot.compliance_travel`)."""
+        from .robot import compliance_travel
+
+        return compliance_travel(arm)
 
 
 class Backend(abc.ABC):

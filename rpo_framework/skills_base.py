@@ -68,7 +68,7 @@ from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotat
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import interpolate_path
-from .robot import along_normal, compliance_travel as _description_travel, palm_name
+from .robot import along_normal, palm_name
 
 __all__ = [
     "COMMON_SETTINGS",
@@ -77,7 +77,6 @@ __all__ = [
     "MotionSegment",
     "PalmSkill",
     "PlanarPalmSkill",
-    "compliance_travel",
     "interpolate_poses",
     "object_frame_path",
     "palm_name",
@@ -174,21 +173,6 @@ def planar_about(T_o: np.ndarray, center: np.ndarray) -> np.ndarray:
     c_new = R @ c + T_o[:3, 3]
     c_new[2] = c[2]
     return make_transform(Rz, c_new - Rz @ c)
-
-
-# ------------------------------------------------------------------------- compliance
-
-
-def compliance_travel(robot: Robot, arm: str) -> float:
-    """How far (m) the palm of ``arm`` gives way along its normal before it is rigid.
-
-    Uses ``robot.compliance_travel(arm)`` when the robot has it; otherwise the robot
-    description's (:func:`rpo_framework.robot.compliance_travel`).
-    """
-    fn = getattr(robot, "compliance_travel", None)
-    if callable(fn):
-        return float(fn(arm))
-    return _description_travel(arm)
 
 
 # ---------------------------------------------------------------------- contact refinement
@@ -308,7 +292,7 @@ class PalmSkill(Skill):
             return float(self.settings["press_depth"])
         travel = self.settings["compliance_travel"]
         if travel < 0:
-            travel = compliance_travel(robot, arm)
+            travel = float(robot.compliance_travel(arm))
         return float(travel + self.settings["press_depth"])
 
     def contact_poses(self, params: SkillParams, cloud: CloudState) -> dict[str, np.ndarray] | str:

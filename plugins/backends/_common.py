@@ -3,11 +3,10 @@
 Both simulator backends (:mod:`~rpo_plugins.backends.pybullet_backend`,
 :mod:`~rpo_plugins.backends.sapien_backend`) build on this module:
 
-* :class:`ArmChain`, the batched damped-least-squares IK of one arm (:func:`arm_chain`; its loop is
-  compiled with numba in :mod:`~rpo_plugins.backends._ik_kernel`);
 * :class:`ChainRobot`, the part of a :class:`~rpo_framework.interfaces.Robot` that needs no
-  simulator: IK with restarts and collision avoidance, Jacobians, the ``object_at``
-  override, collision reports over a joint path and OMPL transit planning. A backend
+  simulator: the ``object_at`` override, collision reports over a joint path and OMPL
+  transit planning, on top of the IK and Jacobians of the arm chains
+  (:class:`~rpo_framework.kinematics.ChainKinematics`). A backend
   provides FK, teleporting its query copy of the robot (``_set_q``), mirroring the object
   (``_sync_object``) and the raw contacts at the current configuration (``_contacts``,
   filtered with :func:`robot_pair`);
@@ -15,36 +14,30 @@ Both simulator backends (:mod:`~rpo_plugins.backends.pybullet_backend`,
   geometry of raised box surfaces and their legs (:func:`box_surface_geometry`) and the
   object's centre of mass (:func:`object_com`).
 
-The robot description (URDF text, facts) is :mod:`rpo_framework.robot`; the camera models,
-depth-to-point conversion, noise and fusion are in :mod:`rpo_framework.perception`; OMPL
-planning is in :mod:`rpo_framework.motion`.
+The robot description (URDF text, facts) is :mod:`rpo_framework.robot`, its kinematics
+:mod:`rpo_framework.kinematics`; the camera models, depth-to-point conversion, noise and
+fusion are in :mod:`rpo_framework.perception`; OMPL planning is in :mod:`rpo_framework.motion`.
 """
 
 from __future__ import annotations
 
-import functools
-import hashlib
 import math
-import xml.etree.ElementTree as ET
 from contextlib import contextmanager
 from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from rpo_framework.geometry import make_transform, matrix_to_quat, pose_error, rpy_to_matrix
+from rpo_framework.geometry import make_transform, matrix_to_quat, rpy_to_matrix
 from rpo_framework.errors import RpoError
-from rpo_framework.interfaces import Backend, CollisionReport, Robot
+from rpo_framework.interfaces import Backend, CollisionReport
+from rpo_framework.kinematics import ChainKinematics
 from rpo_framework.motion import interpolate_path, plan_joint_path
-from rpo_framework.robot import robot_config, urdf_text
 from rpo_framework.task import TABLE_TOP_Z, Bottle, MeshShape
 
 ARM_NAMES = ("left", "right")
 #: Penetration depth (metres) beyond which two shapes count as colliding; exact touching
 #: (and numerical noise around it) does not.
 COLLISION_TOLERANCE = 1e-4
-#: IK acceptance: FK of the solution within this distance (m) and angle (deg) of the target.
-IK_TOL_M = 0.002
-IK_TOL_DEG = 2.0
 #: Joint speed (rad/s) of the approach segment ``execute`` adds when a trajectory does not
 #: start at the robot's current configuration.
 APPROACH_SPEED = 1.0
@@ -59,136 +52,6 @@ SETTLE_MIN_S, SETTLE_LIMIT_S = 0.25, 2.0
 SETTLE_LIN, SETTLE_ANG = 2e-3, 2e-2
 #: Legs of raised box surfaces: side length (m) and inset from the top's edge (m).
 LEG_SIZE, LEG_INSET = 0.02, 0.01
-
-
-
-# ------------------------------------------------------------------------ numerical IK
-
-
-class ArmChain:
-    """Numerical IK of one 7-DOF arm from the robot description's joint origins (FK,
-    Jacobians and the solver's loop compiled: :mod:`~rpo_plugins.backends._ik_kernel`).
-
-    pybullet's own ``calculateInverseKinematics`` was measured unfit here: with null-space
-    limits it reached 0 of 30 known-reachable palm-down poses, without them it needs ~20
-    re-solves (6 ms) and still misses a quarter. The solver runs damped least squares on
-    a batch of seeds at once (forward kinematics and Jacobian for all of them in a few
-    array operations), clamps to the joint limits after every step, and draws its restart
-    seeds from a fixed library of configurations whose tips lie over the table, nearest to
-    the target pose first. Each backend verifies the results with its simulator's own forward kinematics.
-    """
-
-    def __init__(self, urdf_text: str, joint_names: Sequence[str], tip_link: str, lower: np.ndarray,
-                 upper: np.ndarray, library_seed: int = 7, library_size: int = 6000):
-        joints = {}
-        for j in ET.fromstring(urdf_text).findall("joint"):
-            o = j.find("origin")
-            xyz = [float(v) for v in o.get("xyz", "0 0 0").split()] if o is not None else [0.0] * 3
-            rpy = [float(v) for v in o.get("rpy", "0 0 0").split()] if o is not None else [0.0] * 3
-            ax = j.find("axis")
-            joints[j.get("name")] = {"parent": j.find("parent").get("link"), "child": j.find("child").get("link"),
-                                     "T": make_transform(rpy_to_matrix(rpy), xyz),
-                                     "axis": [float(v) for v in ax.get("xyz").split()] if ax is not None else None}
-        by_child = {v["child"]: v for v in joints.values()}
-        for n in joint_names:
-            if not np.allclose(joints[n]["axis"], [0, 0, 1]):
-                raise RuntimeError(f"joint {n}: the IK assumes z joint axes")
-        base, link = np.eye(4), joints[joint_names[0]]["parent"]
-        while link in by_child:  # world -> parent of the first joint
-            base = by_child[link]["T"] @ base
-            link = by_child[link]["parent"]
-        tip, link = np.eye(4), tip_link
-        while link != joints[joint_names[-1]]["child"]:  # last arm link -> tip (palm joint at 0)
-            tip = by_child[link]["T"] @ tip
-            link = by_child[link]["parent"]
-        self.base, self.tip = base, tip
-        self.O = np.stack([joints[n]["T"] for n in joint_names])
-        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
-        rng = np.random.default_rng(library_seed)
-        Q = rng.uniform(self.lower, self.upper, (library_size, 7))
-        T = self.fk(Q)[0]
-        p = T[:, :3, 3]
-        over_table = (p[:, 0] > -0.05) & (p[:, 0] < 0.75) & (np.abs(p[:, 1]) < 0.7) & (p[:, 2] > 0.1) & (p[:, 2] < 0.7)
-        self.lib_q, self.lib_p = Q[over_table], p[over_table]
-        self.lib_R = T[over_table, :3, :3].reshape(-1, 9)
-
-    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Batched FK: ``q`` (B, 7) -> tip poses (B, 4, 4), joint origins and z axes (B, 7, 3)."""
-        from ._ik_kernel import fk
-
-        return fk(self.O, self.base, self.tip, np.ascontiguousarray(np.atleast_2d(q), dtype=float))
-
-    def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Tip poses (B, 4, 4) and geometric Jacobians (B, 6, 7), world frame, linear rows
-        first, for ``q`` (B, 7)."""
-        from ._ik_kernel import jacobian
-
-        return jacobian(self.O, self.base, self.tip, np.ascontiguousarray(np.atleast_2d(q), dtype=float))
-
-    def nearest_seeds(self, T: np.ndarray, k: int) -> np.ndarray:
-        """The ``k`` library configurations whose tip poses are closest to ``T``."""
-        d = (np.linalg.norm(self.lib_p - T[:3, 3], axis=1)
-             + 0.15 * np.linalg.norm(self.lib_R - T[:3, :3].ravel(), axis=1))
-        k = min(k, len(d))
-        idx = np.argpartition(d, k - 1)[:k]
-        return self.lib_q[idx[np.argsort(d[idx], kind="stable")]]
-
-    def solve(self, T: np.ndarray, seeds: np.ndarray, iters: int, patience: int = 8, lam: float = 0.005,
-              tol_p: float = 1e-4, tol_r: float = 1e-3, max_step: float = 0.8) -> np.ndarray:
-        """Damped least squares from every seed (B, 7) at once.
-
-        Converged seeds (0.1 mm, 0.06 deg) stop moving; the others go on for at most
-        ``patience`` iterations after the first convergence (or ``iters`` in all).
-        Returns the converged configurations (K, 7) in seed order, K >= 0.
-        """
-        q, done = _dls(self.O, self.base, self.tip, self.lower, self.upper, np.asarray(T, float), seeds, iters,
-                       patience, lam, tol_p, tol_r, max_step)
-        return q[done]
-
-
-#: A row of :func:`_dls` whose error (m + 0.1 m/rad) has not fallen below this fraction of
-#: its best for ``STALL_ITERS`` iterations has stalled (on a joint limit, at a
-#: singularity, out of reach) and stops: most failed IK solves used to run all their
-#: iterations, nearly half of a grasp-reorient feasibility check.
-STALL_RATIO, STALL_ITERS = 0.9, 4
-
-
-def _dls(O: np.ndarray, base: np.ndarray, tip: np.ndarray, lower: np.ndarray, upper: np.ndarray, T: np.ndarray,
-         seeds: np.ndarray, iters: int, patience: int, lam: float, tol_p: float, tol_r: float,
-         max_step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Batched damped least squares (see :meth:`ArmChain.solve`) of one chain (``O``
-    (7, 4, 4), ``base``/``tip`` (4, 4), limits (7,)) towards one target ``T`` (4, 4), or
-    of one chain and target per row (the same with a leading axis of ``len(seeds)``).
-    Returns ``q`` (B, 7) after the iterations and the mask of the rows that converged.
-    Rows that stall (:data:`STALL_RATIO`) stop early. The loop is compiled
-    (:mod:`~rpo_plugins.backends._ik_kernel`)."""
-    from ._ik_kernel import dls
-
-    seeds = np.ascontiguousarray(seeds, dtype=float)
-    B = len(seeds)
-    per_row = np.ndim(O) == 4
-
-    def rows(a: np.ndarray) -> np.ndarray:  # one entry per chain
-        return np.ascontiguousarray(a if per_row else np.asarray(a)[None], dtype=float)
-
-    chains = np.arange(B) if per_row else np.zeros(B, np.int64)
-    targets = np.arange(B) if np.ndim(T) == 3 else np.zeros(B, np.int64)
-    T = np.ascontiguousarray(T if np.ndim(T) == 3 else np.asarray(T)[None], dtype=float)
-    return dls(rows(O), rows(base), rows(tip), rows(lower), rows(upper), chains, T, targets, seeds, int(iters),
-               int(patience), float(lam), float(tol_p), float(tol_r), float(max_step), STALL_RATIO, STALL_ITERS)
-
-
-@functools.lru_cache(maxsize=None)
-def arm_chain(arm: str) -> ArmChain:
-    """The (immutable) IK solver of one arm, built once per process."""
-    cfg = robot_config()
-    names = cfg["arm_joint_order"][arm]
-    text = urdf_text()
-    limits = {j.get("name"): j.find("limit") for j in ET.fromstring(text).findall("joint")}
-    lower = np.array([float(limits[n].get("lower")) for n in names])
-    upper = np.array([float(limits[n].get("upper")) for n in names])
-    return ArmChain(text, names, cfg["links"]["tip"][arm], lower, upper)
-
 
 
 
@@ -210,11 +73,12 @@ def robot_pair(a: str | None, b: str | None, allowed: frozenset, check_object: b
     return (a, b) if a <= b else (b, a)
 
 
-class ChainRobot(Robot):
+class ChainRobot(ChainKinematics):
     """The simulator-independent part of a backend's :class:`~rpo_framework.interfaces.Robot`.
 
-    IK is :class:`ArmChain` (one per arm, shared by every backend in the process), verified
-    by the backend's own :meth:`fk`. Collision queries go through four hooks a backend
+    IK is :class:`~rpo_framework.kinematics.ChainKinematics`' (an ``ArmChain`` per arm,
+    shared by every backend in the process), verified by the backend's own :meth:`fk`.
+    Collision queries go through four hooks a backend
     implements on its query copy of the scene:
 
     * ``fk(arm, q_arm)`` - world pose of the tip frame;
@@ -228,12 +92,8 @@ class ChainRobot(Robot):
     """
 
     def __init__(self, backend: Any, lower: np.ndarray, upper: np.ndarray):
+        super().__init__(lower, upper)
         self._backend = backend
-        self._lower = np.asarray(lower, float)
-        self._upper = np.asarray(upper, float)
-        home = robot_config()["home_configuration"]
-        self._home = np.array([*home["left"], *home["right"]], float)
-        self._chains = {arm: arm_chain(arm) for arm in ARM_NAMES}
         self._object_override: np.ndarray | None = None
 
     # ------------------------------------------------------------------ hooks
@@ -246,144 +106,6 @@ class ChainRobot(Robot):
 
     def _contacts(self, allowed: frozenset, check_object: bool, first_only: bool) -> list[tuple[str, str]]:
         raise NotImplementedError
-
-    # ------------------------------------------------------------------ basics
-
-    @functools.cached_property
-    def kinematics_key(self) -> tuple[str, str]:
-        """Equal for every robot built from the same description and limits (FeasibleMotion
-        caches its identified arm models by it)."""
-        return ("rpo-urdf", hashlib.sha256((urdf_text() + repr((self._lower.tolist(), self._upper.tolist())))
-                                           .encode()).hexdigest())
-
-    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._lower.copy(), self._upper.copy()
-
-    def home(self) -> np.ndarray:
-        return self._home.copy()
-
-    @staticmethod
-    def _check_q(q: np.ndarray) -> np.ndarray:
-        q = np.asarray(q, float)
-        if q.shape != (14,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"a configuration has 14 finite joint values (left 7, right 7), got {q!r}")
-        return q
-
-    def jacobian(self, arm: str, q_arm: np.ndarray) -> np.ndarray:
-        """Geometric Jacobian (6, 7) of the tip at ``q_arm``: world frame, linear rows first."""
-        self._check_arm(arm)
-        return self._chains[arm].jacobian(np.asarray(q_arm, float).reshape(1, 7))[1][0]
-
-    # ------------------------------------------------------------------ IK
-
-    def ik(self, arm: str, T_tip: np.ndarray, seed: np.ndarray | None = None, *, restarts: int = 8,
-           avoid_collisions: bool = False, q_other: np.ndarray | None = None,
-           allow: Sequence[tuple[str, str]] = (), check_object: bool = True) -> np.ndarray | None:
-        """Joint values (7,) putting ``yumi_tip_<arm>`` at ``T_tip``, or ``None``.
-
-        Damped least squares (:class:`ArmChain`) from ``seed`` (default: home), so that
-        consecutive cartesian waypoints seeded with the previous solution give continuous
-        joint paths. If that does not converge, ``restarts`` library seeds nearest to the
-        target (plus home) are solved together and the converged solution closest to the
-        seed wins (``restarts=0``: only the seed). Solutions are within the joint limits
-        and verified by the simulator's FK to 2 mm / 2 deg; anything else gives ``None``.
-
-        With ``avoid_collisions`` only solutions for which :meth:`in_collision` (the other
-        arm at ``q_other``, default home; ``allow``, ``check_object``) reports nothing are
-        returned; otherwise collisions are not checked.
-        """
-        self._check_arm(arm)
-        T_tip = np.asarray(T_tip, float)
-        if T_tip.shape != (4, 4) or not np.all(np.isfinite(T_tip)):
-            raise ValueError("ik: T_tip must be a finite 4x4 transform")
-        sl = self.arm_slice(arm)
-        chain = self._chains[arm]
-        ref = self._home[sl] if seed is None else np.clip(np.asarray(seed, float).reshape(7), self._lower[sl],
-                                                            self._upper[sl])
-        if avoid_collisions:
-            full = self._home.copy()
-            if q_other is not None:
-                other = slice(7, 14) if arm == "left" else slice(0, 7)
-                full[other] = np.asarray(q_other, float).reshape(7)
-        if seed is None and restarts > 0:  # home and the two library seeds nearest to the target
-            near = chain.nearest_seeds(T_tip, restarts + 2)
-            stages = [(np.vstack([ref, near[:2]]), 25), (near[2:], 60)]
-        else:
-            stages = [(ref[None], 25)]
-            if restarts > 0:
-                stages.append((np.vstack([chain.nearest_seeds(T_tip, restarts), self._home[sl][None]]), 60))
-        for seeds, iters in stages:
-            sols = chain.solve(T_tip, seeds, iters)
-            for q in sols[np.argsort(np.abs(sols - ref).sum(axis=1), kind="stable")]:
-                if not self._verify(arm, q, T_tip):
-                    continue
-                if avoid_collisions:
-                    full[sl] = q
-                    if self.in_collision(full, allow, check_object):
-                        continue
-                return q
-        return None
-
-    def ik_batch(self, arm: str, T_tip: np.ndarray, seeds: np.ndarray, iters: int = 46,
-                 patience: int = 6) -> np.ndarray:
-        """Damped least squares from every row of ``seeds`` (B, 7) at once; the converged
-        configurations (K, 7), not verified (FeasibleMotion's global IK polishes and
-        verifies each with :meth:`ik`)."""
-        self._check_arm(arm)
-        return self._chains[arm].solve(np.asarray(T_tip, float), seeds, iters, patience=patience)
-
-    def ik_batch_exact(self, arm: str) -> bool:
-        """Whether every configuration :meth:`ik_batch` returns is one :meth:`ik` would
-        return unchanged from it as a seed (converged rows of the arm's chain, when the
-        chain's FK agrees with the simulator's): FeasibleMotion's global IK then skips
-        polishing them."""
-        return self._chain_agrees(arm)
-
-    def ik_local(self, poses: dict[str, np.ndarray], seeds: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
-        """``ik(arm, poses[arm], seeds[arm], restarts=0)`` for several arms in one batched
-        solve (the same answers; FeasibleMotion tracks both palms of a bimanual skill with
-        it, one call per waypoint)."""
-        arms = list(poses)
-        for arm in arms:
-            self._check_arm(arm)
-        O, base, tip, lo, hi = self._stacked_chains(tuple(arms))
-        ref = np.clip(np.stack([np.asarray(seeds[a], float).reshape(7) for a in arms]), lo, hi)
-        T = np.stack([np.asarray(poses[a], float) for a in arms])
-        q, done = _dls(O, base, tip, lo, hi, T, ref, 25, 25, 0.005, 1e-4, 1e-3, 0.8)
-        return {a: (q[i] if done[i] and self._verify(a, q[i], T[i]) else None) for i, a in enumerate(arms)}
-
-    def _stacked_chains(self, arms: tuple[str, ...]) -> tuple[np.ndarray, ...]:
-        """The chains of ``arms`` stacked one per row: joint origins (A, 7, 4, 4), base and
-        tip (A, 4, 4), joint limits (A, 7); built once."""
-        cache = self.__dict__.setdefault("_stacked", {})
-        if arms not in cache:
-            chains = [self._chains[a] for a in arms]
-            cache[arms] = (np.stack([c.O for c in chains]), np.stack([c.base for c in chains]),
-                           np.stack([c.tip for c in chains]),
-                           np.stack([self._lower[self.arm_slice(a)] for a in arms]),
-                           np.stack([self._upper[self.arm_slice(a)] for a in arms]))
-        return cache[arms]
-
-    def _verify(self, arm: str, q7: np.ndarray, T_tip: np.ndarray) -> bool:
-        """Whether ``q7``, a row the :class:`ArmChain` reported converged, puts the tip at
-        ``T_tip`` within 2 mm / 2 deg by the simulator's FK. When the chain agrees with the
-        simulator (:meth:`_chain_agrees`), convergence (0.1 mm, 0.06 deg by the chain's FK)
-        already implies it, so nothing is recomputed."""
-        if self._chain_agrees(arm):
-            return True
-        cm, deg = pose_error(self.fk(arm, q7), T_tip)
-        return cm <= IK_TOL_M * 100 and deg <= IK_TOL_DEG
-
-    def _chain_agrees(self, arm: str) -> bool:
-        """Whether the arm's :class:`ArmChain` FK agrees with the simulator's (checked once
-        per robot at random configurations, to 1 micrometre)."""
-        agrees = self.__dict__.setdefault("_chain_agreement", {})
-        if arm not in agrees:
-            chain = self._chains[arm]
-            Q = np.random.default_rng(5).uniform(chain.lower, chain.upper, (8, 7))
-            T_chain = chain.fk(Q)[0]
-            agrees[arm] = all(np.abs(self.fk(arm, q) - T).max() < 1e-6 for q, T in zip(Q, T_chain))
-        return agrees[arm]
 
     # ------------------------------------------------------------------ collisions
 
@@ -470,11 +192,6 @@ class ChainRobot(Robot):
         if self.path_in_collision(path, allow, check_object):
             return None
         return path
-
-    @staticmethod
-    def _check_arm(arm: str) -> None:
-        if arm not in ARM_NAMES:
-            raise ValueError(f"unknown arm {arm!r}; arms are 'left' and 'right'")
 
 
 # ---------------------------------------------------------------------------- execution

@@ -314,15 +314,13 @@ def warm_up(backend: str) -> None:
                                   "object": {"shape": {"type": "cuboid", "size": [0.06, 0.06, 0.06]},
                                              "start": {"surface": "table", "xy": [0.35, 0.0]}}}))
         robot = b.robot
-        q = np.asarray(robot.home(), float) if callable(getattr(robot, "home", None)) else np.zeros(14)
+        q = np.asarray(robot.home(), float)
         q_arms = {arm: q[robot.arm_slice(arm)] for arm in ("left", "right")}
         tips = {arm: robot.fk(arm, q_arm) for arm, q_arm in q_arms.items()}
         for arm, q_arm in q_arms.items():
             robot.ik(arm, tips[arm], q_arm)
-            if callable(getattr(robot, "jacobian", None)):
-                robot.jacobian(arm, q_arm)
-        if callable(getattr(robot, "ik_local", None)):
-            robot.ik_local(tips, q_arms)
+            robot.jacobian(arm, q_arm)
+        robot.ik_local(tips, q_arms)
     finally:
         b.close()
     _WARM.add(backend)

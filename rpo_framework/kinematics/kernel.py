@@ -1,7 +1,7 @@
-"""The compiled inner loop of the backends' numerical IK (numba).
+"""The compiled inner loop of the arm chains' numerical IK (numba).
 
 :func:`fk` and :func:`jacobian` are the batched forward kinematics and Jacobians, and
-:func:`dls` the batched damped least squares, of :class:`~rpo_plugins.backends._common.ArmChain`
+:func:`dls` the batched damped least squares, of :class:`~rpo_framework.kinematics.chain.ArmChain`
 for serial chains whose joints turn about their local z axes: forward kinematics,
 geometric Jacobian, the damped step ``J^T (J J^T + lam^2 I)^-1 e`` (a 6x6 Cholesky solve),
 the step limit and the joint limits, row by row in compiled loops. The same algorithm in
