@@ -18,9 +18,12 @@ from __future__ import annotations
 import abc
 import enum
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, ContextManager, Hashable, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, ContextManager, Hashable, Literal, Sequence
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .motion import CartesianMotion
 
 Arm = Literal["left", "right"]
 ARMS: tuple[Arm, Arm] = ("left", "right")
@@ -114,10 +117,10 @@ class Feasibility:
     mode: FailureMode | None = None
     reason: str = ""
     stage: int = 0  # 1: start/goal collisions checked, 2: full path checked
-    motion: Any = None  # the SkillMotion that was checked, reusable for execution
+    motion: CartesianMotion | None = None  # the checked motion with its joint path, reused by execution
 
     @classmethod
-    def success(cls, motion: Any = None) -> "Feasibility":
+    def success(cls, motion: CartesianMotion | None = None) -> "Feasibility":
         return cls(ok=True, stage=2, motion=motion)
 
     @classmethod

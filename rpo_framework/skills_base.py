@@ -6,12 +6,10 @@ frame transform of the object) is realised by moving every palm in contact by th
 ``T_o``. :class:`PalmSkill` turns ``(T_pc, T_o)`` into a motion in phases:
 
 1. **transit** (execution only): from wherever the robot is to the pre-contact
-   configuration, arms the skill does not use going home: all arms at once along the
-   straight joint line when it is collision-free, else one arm at a time (in an order
-   whose intermediate configuration is free) along its line or an OMPL plan from
-   ``robot.plan_transit``, if need be through a via configuration with the palm backed
-   off and raised. Every transit is re-checked at 0.01 rad before it runs (the planner
-   checks at a coarser resolution and can let a path graze the object).
+   configuration, arms the skill does not use going home, by the skill's
+   :class:`~rpo_framework.motion.Transit` (``transit_*`` settings): straight joint lines,
+   OMPL plans from ``robot.plan_transit`` or via configurations, every path re-checked at
+   0.01 rad before it runs.
 2. **approach**: each palm moves along its normal from ``approach_distance`` behind the
    contact pose (``T_pc`` shifted along its ``+y``) onto ``T_pc``.
 3. **press**: the palm moves on along ``-y`` into the object, slowly (:meth:`PalmSkill.press`):
@@ -28,14 +26,15 @@ frame transform of the object) is realised by moving every palm in contact by th
    lift-carry-place for the grasps.
 5. **release**: the palms back off along their normals by the press plus
    ``retreat_distance``.
-6. **retract** (execution only): back to the home configuration (transit again).
+6. **retract** (execution only): back to the home configuration (a transit again).
 
 Contact refinement (paper appendix): before anything else each ``T_pc`` is moved along its
 normal to the dense-cloud point nearest to that line (:func:`refine_contact`, the rule of
 :func:`rpo_framework.geometry.nearest_along_ray`), orientation unchanged.
 
 ``feasible`` runs the two-stage FeasibleMotion of :mod:`rpo_framework.feasibility` on the
-sparse Cartesian motion (waypoints ``check_step`` / ``check_angle_deg`` apart);
+sparse Cartesian motion (a :class:`~rpo_framework.motion.CartesianMotion`, waypoints
+``check_step`` / ``check_angle_deg`` apart);
 ``execute`` densifies the checked motion (IK every ``exec_step`` / ``exec_angle_deg``,
 seeded from the checked joint path), time-parametrises it with the phase speeds and runs
 it with ``backend.execute``. The object is moved only by frictional contact with the
@@ -62,12 +61,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import RpoError
-from .feasibility import EXEC_JUMP, CartesianMotion, FeasibilitySettings, MotionSegment, check_motion
+from .feasibility import EXEC_JUMP, check_motion
 from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotation_about, slerp_rotations,
                        transform_points)
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
-from .motion import interpolate_path
+from .motion import CartesianMotion, FeasibilitySettings, MotionSegment, Transit, TransitSettings
 from .robot import along_normal, palm_name
 
 __all__ = [
@@ -264,6 +263,10 @@ class PalmSkill(Skill):
         self.feasibility_settings = FeasibilitySettings(max_joint_jump=s["max_joint_jump"],
                                                         min_manipulability=s["min_manipulability"],
                                                         start_attempts=s["start_attempts"])
+        self.transit = Transit(TransitSettings(speed=s["transit_speed"], timeout=s["transit_timeout"],
+                                               attempts=s["transit_attempts"], check_step=s["transit_check_step"],
+                                               via_back=s["transit_via_back"], via_up=s["transit_via_up"],
+                                               dt=s["dt"]), name=self.name)
 
     # ------------------------------------------------------------------ subclass hooks
 
@@ -417,7 +420,7 @@ class PalmSkill(Skill):
             for sg in motion.segments]}
 
         # transit to the pre-contact configuration (arms the skill does not use go home)
-        reason = self._transit(backend, motion.first_configuration(), info, "transit")
+        reason = self.transit.move(backend, motion.first_configuration(), info, "transit")
         if reason:
             return ExecutionResult(ok=False, object_pose_before=T_before, object_pose_after=backend.object_pose(),
                                    contact_kept=False, reason=reason, info=info)
@@ -443,7 +446,7 @@ class PalmSkill(Skill):
 
         # retract (the object is released: failing to get home is not a skill failure)
         if s["return_home"]:
-            reason = self._transit(backend, np.asarray(robot.home(), float), info, "retract")
+            reason = self.transit.move(backend, np.asarray(robot.home(), float), info, "retract")
             if reason:
                 info["retract"] = reason
         if s["settle_s"] > 0:
@@ -457,103 +460,6 @@ class PalmSkill(Skill):
         reason = "" if ok else f"pose error {cm:.1f} cm / {deg:.1f} deg" + ("" if contact_ok else " (contact lost)")
         return ExecutionResult(ok=ok, object_pose_before=T_before, object_pose_after=T_after, achieved_T_o=achieved,
                                error_cm=cm, error_deg=deg, contact_kept=contact_ok, reason=reason, info=info)
-
-    def _transit(self, backend: Backend, q_target: np.ndarray, info: dict, label: str) -> str:
-        """Move the robot to ``q_target`` without touching anything; a reason on failure.
-
-        All arms at once along the straight joint line when it is collision-free;
-        otherwise one arm at a time (in an order whose intermediate configuration is
-        free), each along a path from :meth:`_plan_leg`. Every path is re-checked at
-        ``transit_check_step`` before it runs.
-        """
-        robot = backend.robot
-        s = self.settings
-        fine = s["transit_check_step"]
-        q_now = np.asarray(backend.robot_configuration(), float)
-        q_target = np.asarray(q_target, float)
-        moving = [a for a in robot.arms
-                  if np.max(np.abs(q_target[robot.arm_slice(a)] - q_now[robot.arm_slice(a)])) > 1e-3]
-        if not moving:
-            return ""
-        ts = time.perf_counter()
-        if not robot.path_in_collision(np.stack([q_now, q_target]), max_step=fine):
-            self._run_path(backend, np.stack([q_now, q_target]), label)
-            info["phases"][label] = round(time.perf_counter() - ts, 4)
-            return ""
-        orders = [moving] if len(moving) == 1 else [moving, moving[::-1]]
-        for order in orders:
-            q = q_now.copy()
-            legs = []
-            for arm in order:
-                q_next = q.copy()
-                q_next[robot.arm_slice(arm)] = q_target[robot.arm_slice(arm)]
-                leg = self._plan_leg(robot, arm, q, q_next)
-                if leg is None:
-                    break
-                legs.append(leg)
-                q = q_next
-            else:
-                for leg, arm in zip(legs, order):
-                    self._run_path(backend, leg, f"{label}_{arm}")
-                info["phases"][label] = round(time.perf_counter() - ts, 4)
-                return ""
-        return f"{label}: no collision-free path for the {' and '.join(moving)} arm" + ("s" if len(moving) > 1 else "")
-
-    def _plan_leg(self, robot: Robot, arm: str, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray | None:
-        """A finely collision-free joint path moving ``arm`` from ``q_from`` to ``q_to``:
-        the straight line, an OMPL plan, or either through a via configuration with the
-        palm backed off further and raised near one end (where the palm is close to the
-        object and a planner's coarse check can let a grazing path through)."""
-        if robot.in_collision(q_from) or robot.in_collision(q_to):
-            return None
-        path = self._leg(robot, arm, q_from, q_to)
-        if path is not None:
-            return path
-        for near in (q_to, q_from):
-            via = self._via(robot, arm, near)
-            if via is None:
-                continue
-            a = self._leg(robot, arm, q_from, via)
-            b = self._leg(robot, arm, via, q_to) if a is not None else None
-            if b is not None:
-                return np.vstack([a, b[1:]])
-        return None
-
-    def _leg(self, robot: Robot, arm: str, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray | None:
-        s = self.settings
-        fine = s["transit_check_step"]
-        line = np.stack([q_from, q_to])
-        if not robot.path_in_collision(line, max_step=fine):
-            return line
-        for _ in range(s["transit_attempts"]):
-            path = robot.plan_transit(arm, q_from, q_to, timeout=s["transit_timeout"])
-            if path is None:
-                continue
-            path = np.asarray(path, float)
-            # planners check at a coarse resolution: re-check finely before moving
-            if not robot.path_in_collision(path, max_step=fine):
-                return path
-            if len(path) == 2:
-                return None  # the planner's own check accepted the straight line: no other plan comes
-        return None
-
-    def _via(self, robot: Robot, arm: str, q: np.ndarray) -> np.ndarray | None:
-        """``q`` with ``arm``'s palm moved ``transit_via_back`` further along its normal and
-        ``transit_via_up`` up (a collision-free configuration near ``q``), or ``None``."""
-        sl = robot.arm_slice(arm)
-        T = along_normal(robot.fk(arm, q[sl]), self.settings["transit_via_back"])
-        T[2, 3] += self.settings["transit_via_up"]
-        sol = robot.ik(arm, T, q[sl])
-        if sol is None:
-            return None
-        via = np.array(q, float)
-        via[sl] = sol
-        return None if robot.in_collision(via) else via
-
-    def _run_path(self, backend: Backend, path: np.ndarray, label: str) -> None:
-        s = self.settings
-        q = interpolate_path(np.asarray(path, float), s["transit_speed"] * s["dt"])
-        backend.execute(JointTrajectory(q=q, dt=s["dt"], label=f"{self.name}:{label}"))
 
     def _densify(self, robot: Robot, seg: MotionSegment) -> np.ndarray:
         """Joint trajectory of a checked segment at the execution rate.

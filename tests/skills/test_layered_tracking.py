@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from rpo_framework import feasibility as F
+from rpo_framework.motion import FeasibilitySettings, MotionSegment
 from rpo_framework.geometry import pose_error
 from rpo_framework.registry import get_registry
 from rpo_framework.task import parse_task
@@ -36,13 +37,13 @@ def robot():
 def _case():
     d = np.load(DATA)
     arms = [str(a) for a in d["arms"]]
-    seg = F.MotionSegment(label="carry", palm={a: d[f"palm_{a}"] for a in arms})
+    seg = MotionSegment(label="carry", palm={a: d[f"palm_{a}"] for a in arms})
     return arms, seg, d["prev"], int(d["direction"])
 
 
 def test_layers_continue_a_carry_where_tracking_switches_branch(robot):
     arms, seg, prev, direction = _case()
-    st = F.FeasibilitySettings()
+    st = FeasibilitySettings()
     lo, hi = F._limits(robot, st.joint_limit_margin)
     plain = F._track(robot, arms, seg, prev, direction, st, lo, hi)
     assert isinstance(plain, str) and "joint jump" in plain
