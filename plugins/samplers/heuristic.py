@@ -51,7 +51,7 @@ from rpo_framework.geometry import (ObjectSurface, icp, make_transform, object_s
                                     rotation_about, rotation_between, transform_points, transform_vectors)
 from rpo_framework.geometry.pointcloud import Plane, opposite_plane
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
-from rpo_framework.palm import in_plane_fronts, palm_frame, palms_clear
+from rpo_framework.robot import in_plane_fronts, palm_frame, palms_clear
 from rpo_framework.settings import PluginSettings
 
 
