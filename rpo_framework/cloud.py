@@ -34,7 +34,7 @@ What comes from where:
 A cloud that cannot be planned for is one :class:`~rpo_framework.errors.RpoError` (exit
 status 2): a missing, unreadable or empty file, points that are NaN or infinite, fewer
 than :data:`MIN_CLOUD_POINTS` distinct points on the 3 mm grid, an object larger than
-:data:`~rpo_framework.task.OBJECT_SIDE_RANGE` allows, or a cloud that does not stand on
+:data:`~rpo_framework.scene.OBJECT_SIDE_RANGE` allows, or a cloud that does not stand on
 any of the task's surfaces (:data:`SURFACE_BELOW_M`, :data:`SURFACE_ABOVE_M`).
 
 :func:`save_observed_cloud` (``examples/save_cloud.py``) saves a simulated observation of a
@@ -60,8 +60,9 @@ from .geometry import transform_points
 from .interfaces import CloudState, Observation
 from .perception import OBJECT_VOXEL, voxel_downsample
 from .session import RunReport, Session, execute_run, open_session, plan_run
-from .task import OBJECT_SIDE_RANGE, POSITION_LIMIT, MeshShape, ObjectSpec, PoseSpec, Task, shape_symmetries
-from .task import _check_regular_file, _os_reason
+from ._checks import _check_regular_file, _os_reason
+from .scene import OBJECT_SIDE_RANGE, POSITION_LIMIT, MeshShape, shape_symmetries
+from .task import ObjectSpec, PoseSpec, Task
 
 #: File formats of ``--cloud`` (by suffix, any case).
 CLOUD_SUFFIXES = (".ply", ".pcd", ".npy")

@@ -68,7 +68,7 @@ def _palm_box(T_pc: np.ndarray, rgb: Any) -> Any:
 
 def plan_scene(surfaces: list[Any], observed: np.ndarray | None, steps: list[Any]) -> Any:
     """The :class:`trimesh.Scene` of a plan: ``surfaces`` (the task's
-    :class:`~rpo_framework.task.Surface` list), the observed object cloud and the plan's
+    :class:`~rpo_framework.scene.Surface` list), the observed object cloud and the plan's
     steps (:class:`~rpo_framework.planner.PlanStep`); see the module notes."""
     import trimesh
 

@@ -5,6 +5,9 @@ the plan skeleton and the plugins to compose. Loading validates the whole file a
 raises one :class:`~rpo_framework.errors.RpoError` that lists every problem by its YAML
 path (``object.size: expected 3 positive numbers``). Unknown keys are errors.
 
+The surfaces and shapes a task holds are the scene vocabulary of :mod:`rpo_framework.scene`
+(pydantic models too, composed here); code that only reads a scene imports them from there.
+
 Example::
 
     name: pull_grasp
@@ -23,105 +26,58 @@ from __future__ import annotations
 
 import copy
 import functools
-import stat
 from pathlib import Path
 from typing import Annotated, Any, Iterable, Literal, Mapping, Union
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from ._checks import _Model, _check_regular_file, _numbers, _os_reason, _short, _vector, _within
 from .errors import RpoError
 from .geometry import make_transform, rpy_to_matrix, invert
-
-#: World geometry of the YuMi's table (robot description: top at z = 0.1).
-TABLE_TOP_Z = 0.1
-TABLE_CENTER_XY = (0.11091, 0.0)
-TABLE_SIZE = (0.979, 1.0, 0.0191)  # x, y (world frame) and thickness
+# The scene vocabulary the schema composes (surfaces, shapes, bounds); the names that the
+# schema itself does not use stay importable from here for existing callers.
+from .scene import (  # noqa: F401
+    ANGLE_LIMIT_DEG,
+    MAX_MESH_BYTES,
+    OBJECT_SIDE_RANGE,
+    POSITION_LIMIT,
+    SURFACE_SIDE_RANGE,
+    TABLE_CENTER_XY,
+    TABLE_SIZE,
+    TABLE_TOP_Z,
+    Bottle,
+    Cuboid,
+    Cylinder,
+    MeshShape,
+    Shape,
+    Surface,
+    _ANG,
+    _Degrees,
+    _POS,
+    object_mesh,
+    shape_symmetries,
+)
 
 
 # ------------------------------------------------------------------------------- bounds
 #
-# What a task may ask for (docs/tasks.md, "Bounds"): sizes a YuMi's palms can handle,
-# positions within a few metres of the robot, angles within two turns. Everything numeric
-# must be finite (no .nan / .inf).
+# What a task may ask for (docs/tasks.md, "Bounds"), beyond the scene's own bounds
+# (:mod:`rpo_framework.scene`: sizes, positions, angles). Everything numeric must be finite
+# (no .nan / .inf).
 
-#: Side lengths of an object (cuboid sides, cylinder and bottle heights and diameters, a
-#: mesh's bounding box after scaling), metres.
-OBJECT_SIDE_RANGE = (0.005, 0.6)
-#: Side lengths (x, y, thickness) of a box surface, metres.
-SURFACE_SIDE_RANGE = (0.005, 2.0)
-#: Every coordinate of a position (surface tops, poses, relative goals), metres.
-POSITION_LIMIT = 5.0
-#: Every angle (yaw_deg, rpy_deg), degrees.
-ANGLE_LIMIT_DEG = 720.0
 #: Object mass, kg.
 MASS_RANGE = (0.001, 5.0)
 #: Planning and replanning budgets, seconds (one day).
 MAX_TIMEOUT_S = 86400.0
-#: Task files larger than this are refused before parsing; mesh files likewise.
+#: Task files larger than this are refused before parsing (mesh files: MAX_MESH_BYTES).
 MAX_TASK_BYTES = 1 << 20
-MAX_MESH_BYTES = 100 << 20
 #: YAML nesting depth and number of values (after expanding anchors/aliases).
 MAX_YAML_DEPTH = 50
 MAX_YAML_NODES = 100_000
 #: Skeleton steps.
 MAX_SKELETON_STEPS = 100
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=False, validate_assignment=False, allow_inf_nan=False)
-
-
-def _short(v: Any, limit: int = 60) -> str:
-    text = repr(v)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
-def _numbers(v: Any, n: int, what: str) -> list[float]:
-    """``v`` as ``n`` finite floats, or a ValueError saying ``expected n <what>``."""
-    if isinstance(v, (str, bytes, dict)) or not hasattr(v, "__iter__"):
-        raise ValueError(f"expected {n} {what}")
-    vals = []
-    for x in v:
-        if isinstance(x, bool):
-            raise ValueError(f"expected {n} {what}")
-        try:
-            vals.append(float(x))
-        except (TypeError, ValueError, OverflowError):
-            raise ValueError(f"expected {n} {what}") from None
-        if len(vals) > n:
-            break
-    if len(vals) != n:
-        raise ValueError(f"expected {n} {what}")
-    if not all(np.isfinite(vals)):
-        raise ValueError(f"expected {n} finite {what} (got {_short(list(v))})")
-    return vals
-
-
-def _within(vals: list[float], lo: float, hi: float, what: str, unit: str = "") -> list[float]:
-    bad = [x for x in vals if not lo <= x <= hi]
-    if bad:
-        raise ValueError(f"{what} must be within [{lo:g}, {hi:g}]{' ' + unit if unit else ''} (got {bad[0]:g})")
-    return vals
-
-
-def _positive_vector(n: int, side_range: tuple[float, float] | None = None, what: str = "each side"):
-    def check(v: Any) -> list[float]:
-        vals = _numbers(v, n, "positive numbers")
-        if not all(x > 0 for x in vals):
-            raise ValueError(f"expected {n} positive numbers")
-        return _within(vals, *side_range, what, "m") if side_range else vals
-
-    return check
-
-
-def _vector(n: int, limit: float | None = None, what: str = "each value", unit: str = ""):
-    def check(v: Any) -> list[float]:
-        vals = _numbers(v, n, "numbers")
-        return _within(vals, -limit, limit, what, unit) if limit is not None else vals
-
-    return check
 
 
 def _non_finite(v: Any, where: str = "", depth: int = 0) -> str | None:
@@ -145,138 +101,11 @@ def _finite_settings(v: Any) -> Any:
     return v
 
 
-_Degrees = Annotated[float, Field(ge=-ANGLE_LIMIT_DEG, le=ANGLE_LIMIT_DEG)]
 _Seconds = Annotated[float, Field(gt=0, le=MAX_TIMEOUT_S)]
-_POS = dict(limit=POSITION_LIMIT, what="each coordinate", unit="m")
-_ANG = dict(limit=ANGLE_LIMIT_DEG, what="each angle", unit="degrees")
 
 
 Vec3 = Annotated[list[float], Field(json_schema_extra={"len": 3})]
 
-
-# ----------------------------------------------------------------------------- surfaces
-
-
-class Surface(_Model):
-    """A flat support surface, a box whose top face the object can rest on.
-
-    ``kind: table`` is the robot's own table (its geometry comes from the robot
-    description; ``size``/``top`` may be omitted). Any other surface is a box of ``size``
-    (x, y, thickness in metres) whose top-face centre is at ``top`` (world frame), rotated
-    by ``yaw_deg`` about z, standing on ``legs`` down to the table when ``legs`` is true.
-    """
-
-    name: str
-    kind: Literal["table", "box"] = "box"
-    size: list[float] | None = None
-    top: list[float] | None = None
-    yaw_deg: _Degrees = 0.0
-    friction: float = Field(0.2, ge=0.0, le=5.0)
-    legs: bool = True
-
-    _size = field_validator("size", mode="before")(
-        lambda cls, v: None if v is None else _positive_vector(3, SURFACE_SIDE_RANGE)(v))
-    _top = field_validator("top", mode="before")(lambda cls, v: None if v is None else _vector(3, **_POS)(v))
-
-    @model_validator(mode="after")
-    def _fill(self) -> "Surface":
-        if self.kind == "table":
-            if self.size is None:
-                self.size = list(TABLE_SIZE)
-            if self.top is None:
-                self.top = [TABLE_CENTER_XY[0], TABLE_CENTER_XY[1], TABLE_TOP_Z]
-        else:
-            missing = [k for k in ("size", "top") if getattr(self, k) is None]
-            if missing:
-                raise ValueError(f"a box surface needs {' and '.join(missing)}")
-        return self
-
-    @property
-    def top_z(self) -> float:
-        return float(self.top[2])
-
-    def top_frame(self) -> np.ndarray:
-        """World pose of the top-face centre (z up)."""
-        return make_transform(rpy_to_matrix([0, 0, np.radians(self.yaw_deg)]), self.top)
-
-    def contains_xy(self, xy: Iterable[float], margin: float = 0.0) -> bool:
-        """Whether a planar point lies within the top face, shrunk by ``margin``."""
-        local = invert(self.top_frame()) @ np.array([*list(xy)[:2], self.top_z, 1.0])
-        hx, hy = self.size[0] / 2 - margin, self.size[1] / 2 - margin
-        return bool(abs(local[0]) <= hx and abs(local[1]) <= hy)
-
-
-# ------------------------------------------------------------------------------ objects
-
-
-_SIDE = dict(ge=OBJECT_SIDE_RANGE[0], le=OBJECT_SIDE_RANGE[1])
-_RADIUS = dict(ge=OBJECT_SIDE_RANGE[0] / 2, le=OBJECT_SIDE_RANGE[1] / 2)
-
-
-class Cuboid(_Model):
-    type: Literal["cuboid"]
-    size: list[float]
-    _size = field_validator("size", mode="before")(lambda cls, v: _positive_vector(3, OBJECT_SIDE_RANGE)(v))
-
-
-class Cylinder(_Model):
-    type: Literal["cylinder"]
-    radius: float = Field(**_RADIUS)
-    height: float = Field(**_SIDE)
-
-
-class Bottle(_Model):
-    """A procedurally made bottle: a cylinder body, a shoulder and a neck (revolved profile)."""
-
-    type: Literal["bottle"]
-    radius: float = Field(0.035, **_RADIUS)
-    height: float = Field(0.16, **_SIDE)
-    neck_radius: float = Field(0.012, gt=0, le=_RADIUS["le"])
-    neck_height: float = Field(0.04, gt=0, le=_SIDE["le"])
-
-    @model_validator(mode="after")
-    def _proportions(self) -> "Bottle":
-        if self.neck_radius > self.radius:
-            raise ValueError(f"neck_radius {self.neck_radius:g} is larger than radius {self.radius:g}")
-        if self.neck_height >= self.height:
-            raise ValueError(f"neck_height {self.neck_height:g} is not less than height {self.height:g}")
-        return self
-
-
-class MeshShape(_Model):
-    """A mesh file (anything trimesh reads), scaled; collision from its convex hull
-    (``collision: convex``) or a convex decomposition (``collision: decomposed``)."""
-
-    type: Literal["mesh"]
-    file: str
-    scale: float | list[float] = 1.0
-    collision: Literal["convex", "decomposed"] = "convex"
-
-    @field_validator("file")
-    @classmethod
-    def _file(cls, v: str) -> str:
-        if not v.strip() or "\x00" in v:
-            raise ValueError("expected the path of a mesh file")
-        return v
-
-    @field_validator("scale", mode="before")
-    @classmethod
-    def _scale(cls, v: Any) -> Any:
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            try:
-                v = float(v)
-            except OverflowError:
-                v = float("inf")
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError("expected a positive number or 3 positive numbers")
-            return v
-        try:
-            return _positive_vector(3)(v)
-        except ValueError:
-            raise ValueError("expected a positive number or 3 positive numbers") from None
-
-
-Shape = Annotated[Union[Cuboid, Cylinder, Bottle, MeshShape], Field(discriminator="type")]
 
 
 class PoseSpec(_Model):
@@ -371,89 +200,6 @@ def _pick_pose_kind(v: Any) -> Any:
         raise ValueError("expected a stable pose (surface, xy, yaw_deg, rpy_deg) or a pose (position, rpy_deg | quat)")
     return v
 
-
-def object_mesh(shape: Any):
-    import trimesh
-
-    if isinstance(shape, Cuboid):
-        return trimesh.creation.box(extents=shape.size)
-    if isinstance(shape, Cylinder):
-        return trimesh.creation.cylinder(radius=shape.radius, height=shape.height, sections=32)
-    if isinstance(shape, Bottle):
-        body = shape.height - shape.neck_height
-        shoulder = min(0.25 * body, 2.0 * (shape.radius - shape.neck_radius))
-        r, rn = shape.radius, shape.neck_radius
-        profile = np.array([
-            [0.0, 0.0], [r, 0.0], [r, body - shoulder], [rn, body], [rn, shape.height], [0.0, shape.height],
-        ])
-        mesh = trimesh.creation.revolve(profile, sections=32)
-        mesh.apply_translation([0, 0, -shape.height / 2])
-        return mesh
-    if isinstance(shape, MeshShape):
-        return _load_mesh(shape)
-    raise TypeError(f"unknown shape {shape!r}")
-
-
-def _load_mesh(shape: "MeshShape"):
-    """The mesh file of ``shape``, scaled, checked to be a mesh of sensible size."""
-    import trimesh
-
-    where = "object.shape.file"
-    path = Path(shape.file).expanduser()
-    _check_regular_file(path, MAX_MESH_BYTES, f"{where}: mesh file", missing=f"{where}: mesh file not found: {shape.file}")
-    try:
-        with open(path, "rb") as f:
-            f.read(1)
-    except OSError as exc:
-        raise RpoError(f"{where}: cannot read mesh {shape.file}: {_os_reason(exc)}") from None
-    try:
-        mesh = trimesh.load(str(path), force="mesh")
-    except Exception as exc:  # trimesh raises many types for bad files
-        raise RpoError(f"{where}: cannot read mesh {shape.file}: {_short(str(exc) or type(exc).__name__, 200)}") from None
-    if not isinstance(mesh, trimesh.Trimesh):
-        raise RpoError(f"{where}: {shape.file} is not a triangle mesh (trimesh read a {type(mesh).__name__})")
-    if len(mesh.faces) == 0:
-        raise RpoError(f"{where}: {shape.file} is not a mesh: no faces (an empty file or one trimesh cannot parse "
-                       f"as {path.suffix or 'a mesh'})")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise RpoError(f"{where}: {shape.file} has vertices that are not finite numbers")
-    scale = shape.scale if isinstance(shape.scale, list) else [shape.scale] * 3
-    mesh.apply_scale(scale) if len(set(scale)) == 1 else mesh.apply_transform(np.diag([*scale, 1.0]))
-    extents = np.asarray(mesh.extents, float)
-    lo, hi = OBJECT_SIDE_RANGE
-    if not (np.all(np.isfinite(extents)) and np.all(extents >= lo) and np.all(extents <= hi)):
-        raise RpoError(f"{where}: {shape.file} scaled by {shape.scale} is {np.round(extents, 4).tolist()} m; "
-                       f"each side of an object must be within [{lo:g}, {hi:g}] m (set object.shape.scale)")
-    try:
-        hull = mesh.convex_hull
-        ok = len(hull.faces) > 0 and float(hull.volume) > 0
-    except Exception:  # qhull fails on flat or degenerate point sets
-        ok = False
-    if not ok:
-        raise RpoError(f"{where}: {shape.file} encloses no volume (its convex hull is flat or degenerate)")
-    return mesh
-
-
-def shape_symmetries(shape: Any) -> list[np.ndarray]:
-    """Rotations ``S`` (4x4, in the object's frame, identity first) that map the shape onto
-    itself, so that the poses ``G`` and ``G @ S`` look the same to the cameras and rest the
-    same on a surface: a point-cloud planner cannot tell them apart, and a goal is reached
-    at any of them.
-
-    A cuboid and a cylinder (both centred on their frame's origin) have the half-turns
-    about their three axes; a bottle (axis z) has the half-turn about its axis; a mesh has
-    none. (Quarter-turns of cubes and the cylinder's turns about its axis by any angle are
-    symmetries too; they are not listed.)"""
-    turns = [np.eye(4)]
-    if isinstance(shape, (Cuboid, Cylinder)):
-        axes = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
-    elif isinstance(shape, Bottle):
-        axes = [(0, 0, 1)]
-    else:
-        axes = []
-    for a in axes:
-        turns.append(make_transform(np.diag([1.0 if k == 1 else -1.0 for k in a])))  # half-turn about a
-    return turns
 
 
 # -------------------------------------------------------------------------------- goals
@@ -698,28 +444,6 @@ class Task(_Model):
 # --------------------------------------------------------------------- loading and errors
 
 
-def _os_reason(exc: OSError) -> str:
-    if isinstance(exc, PermissionError):
-        return "permission denied"
-    return exc.strerror or str(exc) or type(exc).__name__
-
-
-def _check_regular_file(path: Path, max_bytes: int, what: str, missing: str) -> None:
-    """Refuse a path that is missing, a directory, not a regular file or larger than
-    ``max_bytes``, with one clear message."""
-    try:
-        st = path.stat()
-    except FileNotFoundError:
-        raise RpoError(missing) from None
-    except (OSError, ValueError) as exc:
-        reason = _os_reason(exc) if isinstance(exc, OSError) else str(exc)
-        raise RpoError(f"{what} {path}: cannot be read ({reason})") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise RpoError(f"{what} {path} is a directory, not a file")
-    if not stat.S_ISREG(st.st_mode):
-        raise RpoError(f"{what} {path} is not a regular file")
-    if st.st_size > max_bytes:
-        raise RpoError(f"{what} {path} is too large ({st.st_size / 2**20:.1f} MiB; at most {max_bytes / 2**20:g} MiB)")
 
 
 class _BoundedLoader(yaml.SafeLoader):

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
+from rpo_framework import scene as scene_mod
 from rpo_framework import task as task_mod
 from rpo_framework.cli import main
 from rpo_framework.datagen.format import Sample, read_manifest, read_shard, sha256_of, write_manifest, write_shard
@@ -109,7 +110,8 @@ def _deny_reading(monkeypatch, target: Path) -> None:
             raise PermissionError(13, "Permission denied", str(file))
         return builtins.open(file, *args, **kwargs)
 
-    monkeypatch.setattr(task_mod, "open", guarded_open, raising=False)
+    for module in (task_mod, scene_mod):  # task files are read by the schema, mesh files by the scene
+        monkeypatch.setattr(module, "open", guarded_open, raising=False)
 
 
 def test_unreadable_task_file(tmp_path, capsys, monkeypatch):

@@ -40,7 +40,7 @@ from rpo_framework.errors import RpoError
 from rpo_framework.interfaces import Backend, CollisionReport, Robot
 from rpo_framework.motion import interpolate_path, plan_joint_path
 from rpo_framework.perception import robot_config
-from rpo_framework.task import TABLE_TOP_Z, Bottle, MeshShape
+from rpo_framework.scene import TABLE_TOP_Z, Bottle, MeshShape
 
 ARM_NAMES = ("left", "right")
 #: Penetration depth (metres) beyond which two shapes count as colliding; exact touching

@@ -45,7 +45,7 @@ from rpo_framework.errors import BackendUnavailable, RpoError
 from rpo_framework.geometry import invert, make_transform, matrix_to_quat, pose_error
 from rpo_framework.interfaces import ExecutionResult, JointTrajectory, Observation
 from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
-from rpo_framework.task import Bottle, Cuboid, Cylinder, MeshShape
+from rpo_framework.scene import Bottle, Cuboid, Cylinder, MeshShape
 
 from ._common import (  # noqa: F401  (constants re-exported for callers of this module)
     SceneBackend,

@@ -82,7 +82,7 @@ from rpo_framework.errors import BackendUnavailable, RpoError
 from rpo_framework.geometry import invert, make_transform, pose_error
 from rpo_framework.interfaces import ExecutionResult, JointTrajectory, Observation
 from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
-from rpo_framework.task import Bottle, Cuboid, Cylinder, MeshShape
+from rpo_framework.scene import Bottle, Cuboid, Cylinder, MeshShape
 
 from ._common import (
     SceneBackend,

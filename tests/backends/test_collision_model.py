@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from rpo_framework.geometry import make_transform
-from rpo_framework.task import TABLE_TOP_Z, parse_task
+from rpo_framework.scene import TABLE_TOP_Z
+from rpo_framework.task import parse_task
 from test_backends import BACKENDS, _backend_class
 
 SUFFIX = {"left": "l", "right": "r"}

@@ -19,7 +19,8 @@ from rpo_framework.errors import RpoError
 from rpo_framework.geometry import from_pose7, invert, pose_error, rpy_to_matrix, transform_points
 from rpo_framework.perception import OBJECT_VOXEL, voxel_downsample
 from rpo_framework.report import write_outputs
-from rpo_framework.task import MeshShape, load_task
+from rpo_framework.scene import MeshShape
+from rpo_framework.task import load_task
 
 ROOT = Path(__file__).resolve().parents[2]
 TASK = ROOT / "tasks" / "pull_grasp.yaml"

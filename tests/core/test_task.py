@@ -170,7 +170,8 @@ def test_validate_cli_subprocess_has_no_traceback(tmp_path):
 
 
 def test_goal_poses_include_the_shapes_symmetries():
-    from rpo_framework.task import shape_symmetries, parse_task
+    from rpo_framework.scene import shape_symmetries
+    from rpo_framework.task import parse_task
 
     raw = {"name": "t", "surfaces": [{"name": "table", "kind": "table"}],
            "object": {"shape": {"type": "cuboid", "size": [0.1, 0.08, 0.05]}, "start": {"surface": "table", "xy": [0.4, 0.0]}},

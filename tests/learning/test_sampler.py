@@ -9,7 +9,7 @@ from learning_synthetic import GRASP, PULL, FakeSkill, TABLE_Z, make_sample, tab
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, pose_error, rotation_about, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext
-from rpo_framework.task import Surface
+from rpo_framework.scene import Surface
 from rpo_plugins.samplers import learned
 from rpo_plugins.samplers.learned import GATCVAESampler, PointNetCVAESampler
 

@@ -5,7 +5,7 @@ import pytest
 
 from rpo_framework.geometry import box_surface_points, make_transform, rotation_about, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext
-from rpo_framework.task import Surface
+from rpo_framework.scene import Surface
 from rpo_plugins.samplers.heuristic import HeuristicSampler
 
 

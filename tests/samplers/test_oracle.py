@@ -6,7 +6,8 @@ import pytest
 
 from rpo_framework.geometry import make_transform, rotation_about, transform_points
 from rpo_framework.interfaces import CloudState, SampleContext
-from rpo_framework.task import Surface, parse_task
+from rpo_framework.scene import Surface
+from rpo_framework.task import parse_task
 from rpo_plugins.samplers.oracle import OracleSampler
 from test_heuristic import FakeSkill, box_cloud, table_cloud
 

@@ -17,7 +17,8 @@ from rpo_framework.geometry import box_surface_points, make_transform, pose_erro
 from rpo_framework.interfaces import CloudState, FailureMode, SampleContext, SkillParams
 from rpo_framework.registry import get_registry
 from rpo_framework.skills_base import along_normal, object_frame_path, planar_about, refine_contact
-from rpo_framework.task import Surface, parse_task
+from rpo_framework.scene import Surface
+from rpo_framework.task import parse_task
 
 SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
 
