@@ -18,9 +18,12 @@ from __future__ import annotations
 import abc
 import enum
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Literal, Sequence
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .scene import Surface
 
 Arm = Literal["left", "right"]
 ARMS: tuple[Arm, Arm] = ("left", "right")
@@ -367,10 +370,12 @@ class SampleContext:
     Attributes:
         step: index of the skeleton step (0-based); ``last`` when it is the final one.
         rng: the planner's generator; samplers draw only from it.
-        surfaces: surface name -> task ``Surface`` (geometry of support surfaces).
+        surfaces: surface name -> :class:`~rpo_framework.scene.Surface` (geometry of the
+            support surfaces, world frame).
         surface_points: surface name -> observed surface cloud (ICP targets).
-        target_surface: where the object must rest after this step (``None``: the surface
-            it is on now).
+        target_surface: the name of the surface the object must rest on after this step.
+            The planner resolves it once per node (the step's target, else the surface the
+            node's cloud rests on, else the table); other callers name it (default: the table).
         fixed_subgoal: on the final step, the analytic ``T_o`` the planner will use;
             samplers may use it to choose compatible contacts.
         backend: the backend, for samplers that are allowed privileged state (``oracle``).
@@ -379,9 +384,9 @@ class SampleContext:
     step: int
     last: bool
     rng: np.random.Generator
-    surfaces: dict[str, Any] = field(default_factory=dict)
+    surfaces: dict[str, Surface] = field(default_factory=dict)
     surface_points: dict[str, np.ndarray] = field(default_factory=dict)
-    target_surface: str | None = None
+    target_surface: str = "table"
     fixed_subgoal: np.ndarray | None = None
     backend: Backend | None = None
 

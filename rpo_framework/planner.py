@@ -48,7 +48,13 @@ class StepSpec:
     skill: Skill
     sampler: Sampler
     preconditions: Sequence[Precondition] = ()
+    #: The surface the object rests on after the step; ``None``: the one it is on.
     target_surface: str | None = None
+
+    def surface_after(self, cloud: CloudState) -> str:
+        """Where the object rests after this step from ``cloud``: the step's target, else the
+        surface the cloud rests on, else the table (a cloud whose surface is not known)."""
+        return self.target_surface or cloud.surface or "table"
 
 
 @dataclass
@@ -183,7 +189,8 @@ def plan(
                 ctx = ctx_for.get(id(node))
                 if ctx is None:
                     ctx = SampleContext(step=t, last=last, rng=rng, surfaces=surfaces or {},
-                                        surface_points=surface_points or {}, target_surface=spec.target_surface,
+                                        surface_points=surface_points or {},
+                                        target_surface=spec.surface_after(node.cloud),
                                         fixed_subgoal=_final_subgoal(goals, node.cloud.T_from_root, rng) if last else None,
                                         backend=backend)
                     ctx_for[id(node)] = ctx
@@ -219,7 +226,7 @@ def plan(
                 if not feas.ok:
                     stats.failures[feas.mode or FailureMode.INFEASIBLE_PATH] += 1
                     continue
-                child = PlanNode(cloud=node.cloud.transformed(params.T_o, surface=spec.target_surface or node.cloud.surface),
+                child = PlanNode(cloud=node.cloud.transformed(params.T_o, surface=ctx_for[id(node)].target_surface),
                                  params=params, parent=node, step=t, feasibility=feas)
                 if last:
                     return finish(True, child, "")

@@ -172,7 +172,7 @@ class HeuristicSampler(Sampler):
         else:
             R = palm_frame(nrm, _in_plane_direction(nrm, rng, 10.0))
         T_pc = make_transform(R, p)
-        surf = self._surface(ctx, ctx.target_surface or cloud.surface)
+        surf = self._surface(ctx, ctx.target_surface)
         push_dir = None if pull else -nrm[:2] / max(np.linalg.norm(nrm[:2]), 1e-9)
         T_o = self._planar_move(pts.mean(0), surf, ctx, push_dir)
         if T_o is None:
@@ -207,7 +207,7 @@ class HeuristicSampler(Sampler):
         pts = transform_points(T_root, model.points)
         normals = transform_vectors(T_root, model.normals)
         planes = [pl.transformed(T_root) for pl in model.planes]
-        surf_name = ctx.target_surface or cloud.surface or "table"
+        surf_name = ctx.target_surface
         surf = self._surface(ctx, surf_name)
         target_pts = ctx.surface_points.get(surf_name)
         R, flip, keep = None, False, False  # a flip's rotation, drawn about its grasp axis
@@ -322,7 +322,7 @@ class HeuristicSampler(Sampler):
         if R is None:
             R = rotation_between(plane.normal, [0.0, 0.0, -1.0])
         R = rotation_about([0, 0, 1], np.radians(rng.uniform(-1, 1) * s["place_yaw_deg"])) @ R
-        if ctx.target_surface and ctx.target_surface != cloud.surface:
+        if ctx.target_surface != (cloud.surface or "table"):  # onto another surface
             top = surf.top_frame()
             hx, hy = surf.size[0] / 2 - 0.05, surf.size[1] / 2 - 0.05
             xy = (top @ np.array([rng.uniform(-hx, hx), rng.uniform(-hy, hy), 0.0, 1.0]))[:2]

@@ -14,7 +14,7 @@ the model's), then:
   about the centroid, projected to SE(2) with :func:`~rpo_framework.geometry.project_se2`.
 * **grasp-reorient / pick-place** (SE(3)) with a mask model -- the predicted mask is
   thresholded and the masked points are registered with ICP onto the cloud of the target
-  surface (``context.surface_points[context.target_surface or cloud.surface]``, cropped
+  surface (``context.surface_points[context.target_surface]``, cropped
   around the predicted position), so any surface works (table or shelf). ICP starts from
   the predicted planar position with each initial rotation of ``icp_inits``: the paper's
   forward pi/2 pitch (about the world y axis through the centroid: the top tips towards
@@ -321,7 +321,7 @@ class _CVAESampler(Sampler):
         if self.settings["align_contacts"]:
             T_pc = self._align_contacts(T_pc, cloud)
 
-        surface = context.target_surface or cloud.surface or "table"
+        surface = context.target_surface
         target = context.surface_points.get(surface)  # the surface's cloud, if it was observed
         mask_prob = out.get("mask")
         crop = settle = None  # the surface cloud around a point and the subgoal settling: once per batch

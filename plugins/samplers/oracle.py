@@ -252,7 +252,7 @@ class OracleSampler(Sampler):
         s, rng = self.settings, ctx.rng
         reorient = getattr(skill, "name", "") == "grasp_reorient"
         here = cloud.surface or "table"
-        target = ctx.target_surface or here
+        target = ctx.target_surface
         surf_from, surf_to = self._surface(ctx, here), self._surface(ctx, target)
         up = box.up_axis()
         for _ in range(s["attempts"]):

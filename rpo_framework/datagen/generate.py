@@ -161,7 +161,7 @@ def attempt(skill_name: str, seed: int, object_id: int, registry: Any = None, ba
                 stats.failures["execution"] = stats.failures.get("execution", 0) + 1
                 return None, stats
             stats.succeeded += 1
-            surf = task.surface(params.target_surface or "table")
+            surf = task.surface(ctx.target_surface)
             mask = contact_mask(obs.object_points_ds, achieved, surf.top_z)
             if not mask.any():
                 stats.failures["empty_mask"] = stats.failures.get("empty_mask", 0) + 1
