@@ -17,8 +17,9 @@ Both simulator backends (:mod:`~rpo_plugins.backends.pybullet_backend`,
   geometry of raised box surfaces and their legs (:func:`box_surface_geometry`) and the
   object's centre of mass (:func:`object_com`).
 
-The camera models, depth-to-point conversion, noise and fusion are in
-:mod:`rpo_framework.perception`; OMPL planning is in :mod:`rpo_framework.motion`.
+The backend template (scene building, execution, settling, snapshots) is in
+:mod:`~rpo_plugins.backends._base`. The camera models, depth-to-point conversion, noise and
+fusion are in :mod:`rpo_framework.perception`; OMPL planning is in :mod:`rpo_framework.motion`.
 """
 
 from __future__ import annotations
@@ -36,8 +37,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from rpo_framework.geometry import make_transform, matrix_to_quat, pose_error, rpy_to_matrix
-from rpo_framework.errors import RpoError
-from rpo_framework.interfaces import Backend, CollisionReport, Robot
+from rpo_framework.interfaces import CollisionReport, Robot
 from rpo_framework.motion import interpolate_path, plan_joint_path
 from rpo_framework.perception import robot_config
 from rpo_framework.scene import TABLE_TOP_Z, Bottle, MeshShape
@@ -589,41 +589,3 @@ def pose_to_pq(T: np.ndarray) -> tuple[list[float], list[float]]:
     T = np.asarray(T, float)
     return T[:3, 3].tolist(), matrix_to_quat(T[:3, :3]).tolist()
 
-
-class SceneBackend(Backend):
-    """What the shipped backends share on top of :class:`~rpo_framework.interfaces.Backend`:
-    a physics world ``self._phys`` (``None`` until ``build_scene``) with ``object_pose()``
-    and ``set_object_pose(T)``, the robot ``self._robot``, the task ``self._task``, the
-    start snapshot ``self._start`` and the seeded generators ``_obs_rng`` / ``_plan_rng``."""
-
-    _phys: Any = None
-
-    def _require(self) -> Any:
-        if self._phys is None:
-            raise RpoError(f"{self.name} backend: build_scene(task) must be called first")
-        return self._phys
-
-    def reset(self, seed: int | None = None) -> None:
-        """Back to the scene's start state; ``seed`` (default: the task's planner seed)
-        re-seeds the camera noise, downsampling and transit-planning generators."""
-        self._require()
-        self.restore(self._start)
-        seed = int(self._task.planner.seed if seed is None else seed)
-        self._obs_rng = np.random.default_rng([seed, 0])
-        self._plan_rng = np.random.default_rng([seed, 1])
-
-    @property
-    def robot(self) -> Any:
-        self._require()
-        return self._robot
-
-    def surfaces(self) -> dict[str, Any]:
-        self._require()
-        return {s.name: s for s in self._task.surfaces}
-
-    def object_pose(self) -> np.ndarray:
-        return self._require().object_pose()
-
-    def set_object_pose(self, T: np.ndarray) -> None:
-        """Teleport the object (scene setup and tests only; skills move it by contact)."""
-        self._require().set_object_pose(T)

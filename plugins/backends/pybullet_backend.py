@@ -24,17 +24,17 @@ offers ``ik(..., restarts=, avoid_collisions=, q_other=, allow=, check_object=)`
 ``object_at(T)`` (collision queries against a hypothetical object pose). What does not
 depend on pybullet (the numpy IK, IK restarts, path checks, OMPL transit planning, the time
 parametrisation of ``execute``) is shared with the SAPIEN backend in
-:mod:`rpo_plugins.backends._common`.
+:mod:`rpo_plugins.backends._common`; the loops of ``execute``, ``step``, settling and
+snapshots are the template :class:`~rpo_plugins.backends._base.SceneBackend`, to which this
+module gives pybullet's physics hooks. The worlds themselves are built in
+:mod:`rpo_plugins.backends._pybullet_world`.
 """
 
 from __future__ import annotations
 
-import itertools
 import tempfile
 import warnings
 import weakref
-from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
@@ -42,13 +42,12 @@ import numpy as np
 
 from rpo_framework import hookimpl
 from rpo_framework.errors import BackendUnavailable, RpoError
-from rpo_framework.geometry import invert, make_transform, matrix_to_quat, pose_error
-from rpo_framework.interfaces import ExecutionResult, JointTrajectory, Observation
+from rpo_framework.interfaces import Observation
 from rpo_framework.perception import CameraFrame, default_cameras, make_observation, report_camera, robot_config
-from rpo_framework.scene import Bottle, Cuboid, Cylinder, MeshShape
+from rpo_framework.scene import MeshShape
 
+from ._base import SceneBackend, SceneRobot, Snapshot
 from ._common import (  # noqa: F401  (constants re-exported for callers of this module)
-    SceneBackend,
     APPROACH_SPEED,
     ARM_NAMES,
     COLLISION_TOLERANCE,
@@ -74,45 +73,13 @@ from ._common import (  # noqa: F401  (constants re-exported for callers of this
     urdf_text,
 )
 from ._gui import HINT as GUI_HINT, RealTimePacer, x11_problem
-
-def _import_pybullet():
-    """Import pybullet without its build banner (printed from C onto stderr at import)."""
-    import os
-    import sys
-
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            import pybullet
-    except ImportError:  # pragma: no cover - pybullet is a hard dependency of rpo
-        return None
-    finally:
-        _flush_c_stdio()
-        os.dup2(saved, 2)
-        os.close(saved)
-    return pybullet
-
-
-def _flush_c_stdio() -> None:
-    """Flush the C library's stdio buffers, so that what they hold goes where the file
-    descriptors point now."""
-    import ctypes
-
-    try:
-        ctypes.CDLL(None).fflush(None)
-    except (OSError, AttributeError):  # pragma: no cover - no C library to flush
-        pass
-
-
-pb = _import_pybullet()
+from ._pybullet_world import _LIVE_WORLDS, _World, _close_world, pb
+from ._vhacd import vhacd
 
 #: Pixel sampling position of pybullet's TinyRenderer (see rpo_framework.perception).
 TINY_PIXEL_OFFSET = (0.0, 1.0)
 #: Length (m) of the axes that ``draw`` shows for a pose (a palm contact) in the GUI.
 DEBUG_AXIS_M = 0.05
-
 
 
 @hookimpl
@@ -127,291 +94,10 @@ _urdf_text, _kinematic_urdf = urdf_text, kinematic_urdf
 _ArmChain, _arm_chain = ArmChain, arm_chain  # the IK now lives in _common (shared with sapien)
 
 
-def _pose_to_pb(T: np.ndarray) -> tuple[list[float], list[float]]:
-    T = np.asarray(T, float)
-    return T[:3, 3].tolist(), matrix_to_quat(T[:3, :3]).tolist()
-
-
-def _pb_to_pose(pos, orn) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = np.reshape(pb.getMatrixFromQuaternion(orn), (3, 3))
-    T[:3, 3] = pos
-    return T
-
-
-@contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence C-level output on stdout (pybullet's VHACD prints its whole log there)."""
-    import os
-    import sys
-
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # captured or replaced stdout: nothing to do
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), fd)
-        yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-
-
-#: Open pybullet clients of this module: client id -> serial of the _World using it.
-#: pybullet reuses client ids after a disconnect, so late finalizers check the serial.
-_LIVE_WORLDS: dict[int, int] = {}
-_WORLD_SERIAL = itertools.count(1)
-
-
-@dataclass
-class _Entity:
-    """A named collision/segmentation entity: (body, link) pairs in one client."""
-
-    name: str
-    parts: list[tuple[int, int]]
-
-
-class _World:
-    """One pybullet client holding the scene of a task.
-
-    A ``kinematic`` world (the query world) loads the robot with its palm joints fixed,
-    creates no visual shapes and is never stepped; its object copy is teleported to the
-    physics world's object pose before each query.
-    """
-
-    def __init__(self, task: Any, kinematic: bool, gui: bool, time_step: float, tmpdir: Path,
-                 object_file: Path | None):
-        self.kinematic = kinematic
-        mode = pb.GUI if (gui and not kinematic) else pb.DIRECT
-        self.cid = pb.connect(mode)
-        if self.cid < 0:
-            raise BackendUnavailable("pybullet: cannot connect to a physics server"
-                                     + (" (a GUI is already open in this process?)" if mode == pb.GUI else ""))
-        self.serial = next(_WORLD_SERIAL)
-        _LIVE_WORLDS[self.cid] = self.serial
-        c = self.cid
-        if mode == pb.GUI:  # the window: no side panels, looking at the front of the table
-            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=c)
-            pb.resetDebugVisualizerCamera(cameraDistance=1.1, cameraYaw=90, cameraPitch=-35,
-                                          cameraTargetPosition=[0.4, 0.0, 0.1], physicsClientId=c)
-        pb.resetSimulation(physicsClientId=c)
-        pb.setPhysicsEngineParameter(fixedTimeStep=time_step, deterministicOverlappingPairs=1, physicsClientId=c)
-        pb.setGravity(0, 0, -9.81, physicsClientId=c)
-        cfg = robot_config()
-
-        # ---------------------------------------------------------------- robot
-        text = _urdf_text()
-        urdf = tmpdir / ("yumi_palms_kinematic.urdf" if kinematic else "yumi_palms.urdf")
-        urdf.write_text(absolute_mesh_paths(_kinematic_urdf(text) if kinematic else text))
-        # Each arm link's and body slab's mesh is loaded as one convex hull (pybullet's default
-        # for a URDF mesh collision: no VHACD, no concave trimesh; GJK/EPA contacts, with
-        # bullet's 1 mm hull margin on top of the meshes' padding). URDF_INITIALIZE_SAT_FEATURES
-        # is left out: it made the collision query 1.5x and execution 1.6x slower.
-        self.robot = pb.loadURDF(str(urdf), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
-                                 flags=pb.URDF_USE_SELF_COLLISION, physicsClientId=c)
-        self.joint_index: dict[str, int] = {}
-        self.link_index: dict[str, int] = {"world": -1}
-        self.limits: dict[int, tuple[float, float]] = {}
-        movable = []
-        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
-            info = pb.getJointInfo(self.robot, j, physicsClientId=c)
-            self.joint_index[info[1].decode()] = j
-            self.link_index[info[12].decode()] = j
-            self.limits[j] = (info[8], info[9])
-            if info[2] != pb.JOINT_FIXED:
-                movable.append(j)
-        self.arm_joints = {arm: [self.joint_index[n] for n in cfg["arm_joint_order"][arm]] for arm in ARM_NAMES}
-        self.all_arm_joints = self.arm_joints["left"] + self.arm_joints["right"]
-        self.movable = movable
-        self.tip_link = {arm: self.link_index[cfg["links"]["tip"][arm]] for arm in ARM_NAMES}
-        self.compliance_joints = {arm: [self.joint_index[n] for n in cfg["compliance"]["joints"][arm]]
-                                  for arm in ARM_NAMES} if not kinematic else {}
-        self._filter_self_collisions(cfg)
-
-        table_name = next((s.name for s in task.surfaces if s.kind == "table"), "table")
-        self.table_link = self.link_index[cfg["links"]["table"]]
-        links = cfg["links"]
-        groups: dict[str, list[tuple[int, int]]] = {}
-        for arm in ARM_NAMES:
-            groups[f"arm_{arm}"] = [(self.robot, self.link_index[n]) for n in links["arm"][arm]]
-            groups[f"palm_{arm}"] = [(self.robot, self.link_index[n]) for n in links["palm"][arm]]
-        groups["robot_body"] = [(self.robot, -1)] + [(self.robot, self.link_index[n]) for n in links["body"]]
-        groups[table_name] = [(self.robot, self.table_link)]
-
-        # ---------------------------------------------------------------- surfaces
-        self.surface_bodies: dict[str, list[int]] = {}  # name -> [top body, (legs body)]
-        for s in task.surfaces:
-            if s.kind == "table":
-                pb.changeDynamics(self.robot, self.table_link, lateralFriction=s.friction, physicsClientId=c)
-                continue
-            bodies = self._add_box_surface(s)
-            self.surface_bodies[s.name] = bodies
-            groups[s.name] = [(b, -1) for b in bodies]
-        if not any(s.kind == "table" for s in task.surfaces):
-            pb.changeDynamics(self.robot, self.table_link, lateralFriction=cfg["table_lateral_friction"],
-                              physicsClientId=c)
-        for arm in ARM_NAMES:
-            pb.changeDynamics(self.robot, self.link_index[links["gel"][arm]],
-                              lateralFriction=cfg["gel_lateral_friction"], physicsClientId=c)
-
-        if not kinematic:  # an invisible floor that catches what falls
-            floor = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
-            body = pb.createMultiBody(0.0, floor, -1, [0, 0, 0], physicsClientId=c)
-            # The TinyRenderer draws a body without a visual shape by its collision shape (a
-            # checkered plane to the horizon): transparent, it is skipped, which halves the
-            # cost of a picture (observe() and the video frames; the clouds are the same).
-            pb.changeVisualShape(body, -1, rgbaColor=[1.0, 1.0, 1.0, 0.0], physicsClientId=c)
-            groups["floor"] = [(body, -1)]
-
-        # ---------------------------------------------------------------- object
-        self.object, self.object_com = self._add_object(task, object_file)
-        groups["object"] = [(self.object, -1)]
-        self.entities = {name: _Entity(name, parts) for name, parts in groups.items()}
-        self.name_of: dict[tuple[int, int], str] = {}
-        for ent in self.entities.values():
-            for part in ent.parts:
-                self.name_of[part] = ent.name
-        for arm in ARM_NAMES:  # the tip frames (no geometry) belong to the palms
-            self.name_of[(self.robot, self.tip_link[arm])] = f"palm_{arm}"
-        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):  # anything else: the body
-            self.name_of.setdefault((self.robot, j), "robot_body")
-        if kinematic:
-            # The query world never needs object-vs-surface contacts.
-            for s_bodies in self.surface_bodies.values():
-                for b in s_bodies:
-                    pb.setCollisionFilterPair(self.object, b, -1, -1, 0, physicsClientId=c)
-            pb.setCollisionFilterPair(self.object, self.robot, -1, self.table_link, 0, physicsClientId=c)
-
-    # ------------------------------------------------------------------ building
-
-    def _filter_self_collisions(self, cfg: dict) -> None:
-        sc = cfg["self_collision"]
-        links = cfg["links"]
-        for arm in ARM_NAMES:
-            chain = [self.link_index[n] for n in links["arm"][arm]] + [self.link_index[n] for n in links["palm"][arm]]
-            for i in range(len(chain)):
-                for k in range(i + 1, len(chain)):
-                    if k - i <= sc["skip_chain_distance"]:
-                        pb.setCollisionFilterPair(self.robot, self.robot, chain[i], chain[k], 0,
-                                                  physicsClientId=self.cid)
-        for a, b in sc["skip_pairs"]:
-            pb.setCollisionFilterPair(self.robot, self.robot, self.link_index[a], self.link_index[b], 0,
-                                      physicsClientId=self.cid)
-
-    def _add_box_surface(self, s: Any) -> list[int]:
-        c = self.cid
-        T_top, half, leg_boxes = box_surface_geometry(s)
-        top = T_top[:3, 3]
-        quat = matrix_to_quat(T_top[:3, :3]).tolist()
-        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = -1 if self.kinematic else pb.createVisualShape(
-            pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.42, 0.3, 1.0], physicsClientId=c)
-        body = pb.createMultiBody(0.0, col, vis, (top - [0, 0, half[2]]).tolist(), quat, physicsClientId=c)
-        pb.changeDynamics(body, -1, lateralFriction=s.friction, physicsClientId=c)
-        bodies = [body]
-        if leg_boxes:
-            offsets = [o for o, _ in leg_boxes]
-            he = leg_boxes[0][1]
-            cols = pb.createCollisionShapeArray([pb.GEOM_BOX] * 4, halfExtents=[he] * 4,
-                                                collisionFramePositions=offsets, physicsClientId=c)
-            lvis = -1 if self.kinematic else pb.createVisualShapeArray(
-                [pb.GEOM_BOX] * 4, halfExtents=[he] * 4, visualFramePositions=offsets,
-                rgbaColors=[[0.4, 0.3, 0.22, 1.0]] * 4, physicsClientId=c)
-            legs = pb.createMultiBody(0.0, cols, lvis, top.tolist(), quat, physicsClientId=c)
-            pb.changeDynamics(legs, -1, lateralFriction=s.friction, physicsClientId=c)
-            bodies.append(legs)
-        return bodies
-
-    def _add_object(self, task: Any, object_file: Path | None) -> tuple[int, np.ndarray]:
-        """The task's object at its start pose; returns the body and its centre of mass in
-        the body frame (pybullet poses bodies by their centre of mass)."""
-        c = self.cid
-        spec, shape = task.object, task.object.shape
-        color = list(spec.color)
-        visual = not self.kinematic
-        com = object_com(spec)
-        vis = -1
-        if isinstance(shape, Cuboid):
-            he = [v / 2 for v in shape.size]
-            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=he, physicsClientId=c)
-            if visual:
-                vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=he, rgbaColor=color, physicsClientId=c)
-        elif isinstance(shape, Cylinder):
-            col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=shape.radius, height=shape.height, physicsClientId=c)
-            if visual:
-                vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=shape.radius, length=shape.height,
-                                           rgbaColor=color, physicsClientId=c)
-        elif isinstance(shape, (Bottle, MeshShape)):
-            mesh = spec.mesh
-            if object_file is not None:  # convex decomposition: an .obj of convex parts
-                col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(object_file), physicsClientId=c)
-            else:  # pybullet takes the convex hull of the vertices
-                col = pb.createCollisionShape(pb.GEOM_MESH, vertices=np.asarray(mesh.convex_hull.vertices).tolist(),
-                                              physicsClientId=c)
-            if visual:
-                vis = pb.createVisualShape(pb.GEOM_MESH, vertices=np.asarray(mesh.vertices).tolist(),
-                                           indices=np.asarray(mesh.faces).ravel().tolist(), rgbaColor=color,
-                                           physicsClientId=c)
-        else:
-            raise RpoError(f"object.shape: the pybullet backend cannot build {type(shape).__name__}")
-        pos, orn = _pose_to_pb(task.start_pose())  # createMultiBody takes the body frame's pose
-        body = pb.createMultiBody(spec.mass, col, vis, pos, orn, baseInertialFramePosition=com.tolist(),
-                                  physicsClientId=c)
-        pb.changeDynamics(body, -1, lateralFriction=spec.friction, physicsClientId=c)
-        return body, com
-
-    # ------------------------------------------------------------------ state
-
-    def object_state(self) -> tuple:
-        """The object's raw pybullet base pose (centre-of-mass frame): (pos, quat)."""
-        return pb.getBasePositionAndOrientation(self.object, physicsClientId=self.cid)
-
-    def object_pose(self) -> np.ndarray:
-        """World pose of the object's body frame (its mesh frame, not its centre of mass)."""
-        pos, orn = self.object_state()
-        return _pb_to_pose(pos, orn) @ make_transform(None, -self.object_com)
-
-    def set_object_pose(self, T: np.ndarray) -> None:
-        pos, orn = _pose_to_pb(np.asarray(T, float) @ make_transform(None, self.object_com))
-        pb.resetBasePositionAndOrientation(self.object, pos, orn, physicsClientId=self.cid)
-        pb.resetBaseVelocity(self.object, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
-
-    def set_joints(self, joints: Sequence[int], values: Sequence[float]) -> None:
-        values = [[float(v)] for v in values]
-        pb.resetJointStatesMultiDof(self.robot, list(joints), values, [[0.0]] * len(values),
-                                    physicsClientId=self.cid)
-
-    def get_joints(self, joints: Sequence[int]) -> np.ndarray:
-        states = pb.getJointStates(self.robot, joints, physicsClientId=self.cid)
-        return np.array([s[0] for s in states], float)
-
-    def link_pose(self, link: int) -> np.ndarray:
-        st = pb.getLinkState(self.robot, link, computeForwardKinematics=True, physicsClientId=self.cid)
-        return _pb_to_pose(st[4], st[5])
-
-    def close(self) -> None:
-        _close_world(self.cid, self.serial)
-
-
-def _close_world(cid: int, serial: int) -> None:
-    """Disconnect client ``cid`` if it still belongs to the world ``serial``."""
-    if _LIVE_WORLDS.get(cid) != serial:
-        return
-    del _LIVE_WORLDS[cid]
-    try:
-        pb.disconnect(physicsClientId=cid)
-    except Exception:  # already gone (e.g. the GUI window was closed)
-        pass
-
-
 # --------------------------------------------------------------------------------- robot
 
 
-class PybulletRobot(ChainRobot):
+class PybulletRobot(SceneRobot):
     """Kinematics and collision queries, answered in the backend's query world.
 
     Configurations are ``(14,)``: left arm then right arm, each in ``arm_joint_order``.
@@ -473,34 +159,16 @@ class PybulletRobot(ChainRobot):
             self._w.set_object_pose(T)
             self._object_synced = key
 
-    def _contacts(self, allowed: frozenset, check_object: bool, first_only: bool) -> list[tuple[str, str]]:
+    def _penetrations(self) -> Iterator[tuple[str | None, str | None]]:
         w = self._w
         pb.performCollisionDetection(physicsClientId=w.cid)
-        found: list[tuple[str, str]] = []
         name_of = w.name_of
         for cp in pb.getContactPoints(bodyA=w.robot, physicsClientId=w.cid):
-            if cp[8] >= -COLLISION_TOLERANCE:
-                continue
-            pair = robot_pair(name_of.get((cp[1], cp[3])), name_of.get((cp[2], cp[4])), allowed, check_object)
-            if pair is None:
-                continue
-            found.append(pair)
-            if first_only:
-                break
-        return found
+            if cp[8] < -COLLISION_TOLERANCE:
+                yield name_of.get((cp[1], cp[3])), name_of.get((cp[2], cp[4]))
 
 
 # ------------------------------------------------------------------------------- backend
-
-
-@dataclass
-class _Snapshot:
-    """A saved physics state (pybullet state id) and the joint targets held at the time."""
-
-    state_id: int
-    targets: np.ndarray
-    owner: int  # id() of the backend that made it
-    world: int  # serial of its physics world
 
 
 class PybulletBackend(SceneBackend):
@@ -527,32 +195,16 @@ class PybulletBackend(SceneBackend):
             if problem:
                 raise BackendUnavailable(f"the pybullet GUI (--gui, backend_settings.gui) cannot open: {problem}; "
                                          f"{GUI_HINT}")
-        self.gui = bool(gui)
-        self.time_step = float(time_step)
-        self._task = None
-        self._phys: _World | None = None
-        self._kin: _World | None = None
-        self._robot: PybulletRobot | None = None
-        self._start: _Snapshot | None = None
-        self._targets = np.zeros(14)
-        self._obs_rng = np.random.default_rng(0)
-        self._plan_rng = np.random.default_rng(0)
+        super().__init__(time_step=time_step, gui=gui)
         cfg = robot_config()
-        self._arm_force = float(cfg["arm_control"]["max_force"])
         self._arm_kp = float(cfg["arm_control"]["position_gain"])
         self._arm_kd = float(cfg["arm_control"]["velocity_gain"])
-        comp = cfg["compliance"]
-        self._comp_gains = [float(g) for g in comp["position_gains"]]
-        self._comp_force = float(comp["max_force_N"])
+        self._comp_gains = [float(g) for g in cfg["compliance"]["position_gains"]]
         self._finalizer = weakref.finalize(self, PybulletBackend._release, [])
 
     # ------------------------------------------------------------------ scene
 
-    def build_scene(self, task: Any) -> None:
-        """Create the robot (home), the task's surfaces and object, let the object settle,
-        and remember that state as the scene's start (:meth:`reset`)."""
-        self._close_worlds()
-        self._task = task
+    def _build_worlds(self, task: Any) -> None:
         # The robot descriptions and the object's decomposition are files only while
         # pybullet loads them.
         with tempfile.TemporaryDirectory(prefix="rpo_pybullet_") as tmpdir:
@@ -566,11 +218,6 @@ class PybulletBackend(SceneBackend):
         self._finalizer = weakref.finalize(self, PybulletBackend._release,
                                            [(w.cid, w.serial) for w in (self._phys, self._kin)])
         self._robot = PybulletRobot(self)
-        self._init_motors()
-        self.set_robot_configuration(self._robot.home())
-        self._settle()
-        self._start = self.snapshot()
-        self.reset(task.planner.seed)
 
     @staticmethod
     def _decompose(task: Any, tmp: Path) -> Path | None:
@@ -581,8 +228,7 @@ class PybulletBackend(SceneBackend):
         src, out = tmp / "object.obj", tmp / "object_vhacd.obj"
         task.object.mesh.export(str(src))
         try:
-            with _quiet_stdout():
-                pb.vhacd(str(src), str(out), str(tmp / "vhacd.log"), resolution=100000, maxNumVerticesPerCH=64)
+            vhacd(src, out, tmp / "vhacd.log")
         except Exception as exc:  # pybullet raises its own error type for VHACD failures
             warnings.warn(f"convex decomposition of {shape.file} failed ({exc}); using its convex hull")
             return None
@@ -591,7 +237,7 @@ class PybulletBackend(SceneBackend):
             return None
         return out
 
-    def _init_motors(self) -> None:
+    def _init_drives(self) -> None:
         w = self._phys
         c, r = w.cid, w.robot
         # Default velocity motors off everywhere, then the compliance springs.
@@ -611,16 +257,12 @@ class PybulletBackend(SceneBackend):
             targetVelocities=list(qd) if qd is not None else [0.0] * n, forces=[self._arm_force] * n,
             positionGains=[self._arm_kp] * n, velocityGains=[self._arm_kd] * n, physicsClientId=w.cid)
 
-    def _settle(self) -> None:
+    def _physics_step(self) -> None:
+        pb.stepSimulation(physicsClientId=self._phys.cid)
+
+    def _object_velocity(self) -> tuple[Any, Any]:
         w = self._phys
-        steps_min = int(round(SETTLE_MIN_S / self.time_step))
-        steps_max = int(round(SETTLE_LIMIT_S / self.time_step))
-        for k in range(steps_max):
-            pb.stepSimulation(physicsClientId=w.cid)
-            if k >= steps_min:
-                lin, ang = pb.getBaseVelocity(w.object, physicsClientId=w.cid)
-                if np.linalg.norm(lin) < SETTLE_LIN and np.linalg.norm(ang) < SETTLE_ANG:
-                    break
+        return pb.getBaseVelocity(w.object, physicsClientId=w.cid)
 
     # ------------------------------------------------------------------ state
 
@@ -628,31 +270,25 @@ class PybulletBackend(SceneBackend):
         w = self._require()
         return w.get_joints(w.all_arm_joints)
 
-    def set_robot_configuration(self, q: np.ndarray) -> None:
-        """Teleport the arms to ``q`` (14,) at rest, palms relaxed, and hold ``q``."""
-        w = self._require()
-        q = np.asarray(q, float).reshape(14)
+    def _teleport_arms(self, q: np.ndarray) -> None:
+        w = self._phys
         w.set_joints(w.all_arm_joints, q.tolist())
         for arm in ARM_NAMES:
             w.set_joints(w.compliance_joints[arm], [0.0] * len(w.compliance_joints[arm]))
-        self._targets = q.copy()
-        self._command(q)
 
-    def snapshot(self) -> _Snapshot:
-        """The full physics state (pybullet saveState) plus the joint targets being held."""
-        w = self._require()
-        sid = pb.saveState(physicsClientId=w.cid)
-        snap = _Snapshot(sid, self._targets.copy(), id(self), w.serial)
-        weakref.finalize(snap, PybulletBackend._remove_state, w.cid, w.serial, sid)
+    def _save_state(self) -> int:
+        return pb.saveState(physicsClientId=self._phys.cid)
+
+    def _load_state(self, state: int) -> None:
+        pb.restoreState(state, physicsClientId=self._phys.cid)
+
+    def snapshot(self) -> Snapshot:
+        """The full physics state (pybullet saveState) plus the joint targets being held;
+        the saved state is removed from pybullet when the snapshot is dropped."""
+        snap = super().snapshot()
+        w = self._phys
+        weakref.finalize(snap, PybulletBackend._remove_state, w.cid, w.serial, snap.state)
         return snap
-
-    def restore(self, snapshot: _Snapshot) -> None:
-        w = self._require()
-        if not isinstance(snapshot, _Snapshot) or snapshot.owner != id(self) or snapshot.world != w.serial:
-            raise ValueError("restore() needs a snapshot taken by this backend since its last build_scene()")
-        pb.restoreState(snapshot.state_id, physicsClientId=w.cid)
-        self._targets = snapshot.targets.copy()
-        self._command(self._targets)
 
     @staticmethod
     def _remove_state(cid: int, serial: int, sid: int) -> None:
@@ -683,72 +319,8 @@ class PybulletBackend(SceneBackend):
         connected()
         return pace
 
-    def step(self, seconds: float) -> None:
-        """Simulate ``seconds`` holding the current joint targets (in real time in the GUI)."""
-        w = self._require()
-        pace = self._pacer()
-        listen = self.physics_listener
-        for _ in range(int(round(max(0.0, seconds) / self.time_step))):
-            pb.stepSimulation(physicsClientId=w.cid)
-            pace()
-            if listen is not None:
-                listen(self.time_step)
-
-    def execute(self, trajectory: JointTrajectory) -> ExecutionResult:
-        """Track ``trajectory`` under position control at the physics rate.
-
-        Waypoints are interpolated linearly (targets and feed-forward velocities at every
-        physics step); a trajectory that does not start at the current configuration is
-        preceded by a straight approach at ``APPROACH_SPEED``. After the last waypoint the
-        target is held until the joints are within ``SETTLE_TOL`` (at most
-        ``SETTLE_MAX_S``). The object moves only through contact. ``ok`` is false when the
-        arms end more than ``TRACK_TOL`` rad off the final waypoint. In the GUI the steps
-        are paced to real time.
-        """
-        w = self._require()
-        pace = self._pacer()
-        q, dt = check_trajectory(trajectory)
-        before = self.object_pose()
-        targets, vel, q = execution_targets(q, dt, self.robot_configuration(), self.time_step)
-        n = len(targets)
-        c = w.cid
-        listen, h = self.physics_listener, self.time_step
-        for k in range(n):
-            self._command(targets[k], vel[k])
-            pb.stepSimulation(physicsClientId=c)
-            pace()
-            if listen is not None:
-                listen(h)
-        self._targets = q[-1].copy()
-        self._command(self._targets)
-        err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
-        err_end_of_motion = err
-        for _ in range(int(round(SETTLE_MAX_S / self.time_step))):
-            if err < SETTLE_TOL:
-                break
-            pb.stepSimulation(physicsClientId=c)
-            pace()
-            if listen is not None:
-                listen(h)
-            err = float(np.max(np.abs(self.robot_configuration() - self._targets)))
-        after = self.object_pose()
-        ok = err < TRACK_TOL and bool(np.all(np.isfinite(after)))
-        achieved = after @ invert(before)
-        cm, deg = pose_error(before, after)
-        return ExecutionResult(
-            ok=ok, object_pose_before=before, object_pose_after=after, achieved_T_o=achieved,
-            reason="" if ok else f"the arms ended {err:.3f} rad from the final waypoint",
-            info={"final_joint_error": err, "joint_error_at_end_of_motion": err_end_of_motion,
-                  "duration_s": n * self.time_step, "object_moved_cm": cm, "object_rotated_deg": deg,
-                  "label": trajectory.label})
-
-    def contacts(self, a: str, b: str) -> int:
-        """Contact points (touching or penetrating) between entities ``a`` and ``b`` after
-        the last physics step; names as in :meth:`PybulletRobot.in_collision`."""
-        w = self._require()
-        for n in (a, b):
-            if n not in w.entities:
-                raise RpoError(f"unknown body name {n!r}; names: {', '.join(sorted(w.entities))}")
+    def _count_contacts(self, a: str, b: str) -> int:
+        w = self._phys
         bodies_a = {body for body, _ in w.entities[a].parts}
         bodies_b = {body for body, _ in w.entities[b].parts}
         count = 0
