@@ -60,7 +60,7 @@ class SkillScene:
     observation: Observation
     cloud: CloudState
 
-    def context(self, rng: np.random.Generator, target_surface: str | None = "table") -> SampleContext:
+    def context(self, rng: np.random.Generator, target_surface: str = "table") -> SampleContext:
         """The sampling context of step 0 (not the last step: the sampler picks the subgoal)."""
         return SampleContext(step=0, last=False, rng=rng, surfaces={s.name: s for s in self.task.surfaces},
                              surface_points=self.observation.surface_points, target_surface=target_surface,

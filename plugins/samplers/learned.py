@@ -211,7 +211,7 @@ class _CVAESampler(Sampler):
         c = points.mean(axis=0)
         out = self._decode(model, points, c, skill, context, n)
         picks, T_pc = self._contacts(out["T_pc"], c, cloud, context.rng)
-        surface = context.target_surface or cloud.surface or "table"
+        surface = context.target_surface
         subgoals = self._subgoals(out, points, c, cloud, skill, context, surface)
         mask_prob = out.get("mask")
         results: list[SkillParams] = []
