@@ -18,9 +18,13 @@ from __future__ import annotations
 import abc
 import enum
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, ContextManager, Hashable, Literal, Sequence
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .motion import CartesianMotion
+    from .scene import Surface
 
 Arm = Literal["left", "right"]
 ARMS: tuple[Arm, Arm] = ("left", "right")
@@ -84,6 +88,14 @@ class CloudState:
     root_id: int = 0
     surface: str | None = None  # surface the object is believed to rest on
 
+    @classmethod
+    def from_observation(cls, observation: "Observation", root_id: int = 0, surface: str | None = None) -> "CloudState":
+        """The root of a search: the observed object cloud (dense and downsampled) as it is,
+        ``T_from_root`` the identity. ``root_id`` names the observed object for per-object
+        caches (see :meth:`root_key`); ``surface`` is where it is believed to rest."""
+        return cls(points=observation.object_points, points_ds=observation.object_points_ds, T_from_root=np.eye(4),
+                   root_id=root_id, surface=surface)
+
     def root_key(self) -> tuple:
         """Identifies the observed (root) cloud this node's cloud was moved from: ``root_id``,
         the point count and three of the root cloud's points (two observations that share an
@@ -114,10 +126,10 @@ class Feasibility:
     mode: FailureMode | None = None
     reason: str = ""
     stage: int = 0  # 1: start/goal collisions checked, 2: full path checked
-    motion: Any = None  # the SkillMotion that was checked, reusable for execution
+    motion: CartesianMotion | None = None  # the checked motion with its joint path, reused by execution
 
     @classmethod
-    def success(cls, motion: Any = None) -> "Feasibility":
+    def success(cls, motion: CartesianMotion | None = None) -> "Feasibility":
         return cls(ok=True, stage=2, motion=motion)
 
     @classmethod
@@ -189,22 +201,18 @@ class Robot(abc.ABC):
     A configuration ``q`` is a ``(14,)`` array: left arm joints then right arm joints
     (``arm_slice(arm)`` selects one arm). The palm compliance joints are not part of it.
 
-    Optional extras that FeasibleMotion and the skills use when a robot has them (both
-    shipped backends do), each with a slower fallback otherwise:
-
-    * ``ik(arm, T, seed, restarts=0)`` -- a purely local solve from ``seed``;
-    * ``jacobian(arm, q_arm)`` -- the (6, 7) geometric Jacobian (else identified from FK);
-    * ``object_at(T)`` -- a context manager under which collision queries see the object
-      at ``T`` (else the object is teleported inside ``snapshot()``/``restore()``);
-    * ``compliance_travel(arm)`` -- the palm compliance's travel in metres;
-    * ``ik_local(poses, seeds)`` -- local IK of several arms in one call (``{arm: q or None}``);
-    * ``ik_batch(arm, T, seeds, iters, patience)`` -- batched damped least squares from many
-      seeds, the converged rows (unverified);
-    * ``kinematics_key`` -- a hashable, equal for robots with the same kinematics and limits
-      (FeasibleMotion identifies each arm once per key instead of once per scene).
+    Besides the abstract queries, a robot has optional capabilities that FeasibleMotion and
+    the skills use (see "optional capabilities" below): each is declared here with a
+    default that works for any robot (slower, or answering that the robot cannot), and a
+    robot overrides those it can do better (both shipped backends override all of them).
     """
 
     arms: ClassVar[tuple[str, ...]] = ARMS
+
+    #: A hashable, equal for robots with the same kinematics and joint limits (FeasibleMotion
+    #: identifies each arm's :class:`~rpo_framework.kinematics.ArmModel` once per key instead
+    #: of once per robot object). By default ``None``: no sharing across robots.
+    kinematics_key: Hashable | None = None
 
     @staticmethod
     def arm_slice(arm: str) -> slice:
@@ -247,6 +255,60 @@ class Robot(abc.ABC):
                      timeout: float = 2.0, check_object: bool = True) -> np.ndarray | None:
         """Collision-free joint path ``(T, 14)`` moving only ``arm`` (OMPL RRTConnect and
         simplification); ``None`` when none is found within ``timeout``."""
+
+    # ------------------------------------------------------------ optional capabilities
+
+    def ik_seeded(self, arm: str, T_tip: np.ndarray, seed: np.ndarray) -> np.ndarray | None:
+        """A purely local IK solve from ``seed`` (no restarts from other seeds), which
+        FeasibleMotion tracks Cartesian paths with. By default :meth:`ik` from ``seed``."""
+        return self.ik(arm, T_tip, seed)
+
+    def ik_local(self, poses: dict[str, np.ndarray],
+                 seeds: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
+        """:meth:`ik_seeded` of several arms (``{arm: q or None}``), which a robot may solve
+        in one batched call. By default one :meth:`ik_seeded` per arm."""
+        return {arm: self.ik_seeded(arm, poses[arm], seeds[arm]) for arm in poses}
+
+    def ik_batch(self, arm: str, T_tip: np.ndarray, seeds: np.ndarray, iters: int = 46,
+                 patience: int = 6) -> np.ndarray:
+        """Batched damped least squares towards ``T_tip`` from every row of ``seeds``
+        ``(B, 7)``: the converged configurations ``(K, 7)`` in seed order, not verified
+        (FeasibleMotion's global IK polishes each with :meth:`ik_seeded` unless
+        :meth:`ik_batch_exact`). Once a row converges the others get ``patience`` more
+        iterations, ``iters`` in all. By default the numpy solver of the arm's identified
+        :class:`~rpo_framework.kinematics.ArmModel` (only called for arms that have one)."""
+        from .kinematics import arm_model
+
+        model = arm_model(self, arm)
+        if model is None:
+            raise NotImplementedError(f"ik_batch: the {arm} arm's kinematics could not be identified from fk")
+        return model.solve(T_tip, seeds, iters - patience, patience)
+
+    def ik_batch_exact(self, arm: str) -> bool:
+        """Whether every configuration :meth:`ik_batch` returns is one :meth:`ik_seeded`
+        would return unchanged (so it needs no polishing). By default ``False``."""
+        return False
+
+    def jacobian(self, arm: str, q_arm: np.ndarray) -> np.ndarray | None:
+        """The ``(6, 7)`` geometric Jacobian of the tip at ``q_arm`` (world frame, linear
+        rows first). By default ``None``: callers use the arm's identified
+        :class:`~rpo_framework.kinematics.ArmModel`, or finite differences of :meth:`fk`."""
+        return None
+
+    def object_at(self, T: np.ndarray) -> ContextManager[None] | None:
+        """A context manager under which collision queries see the object at world pose
+        ``T`` instead of where it is. By default ``None``: this robot's queries always see
+        the simulated object, and FeasibleMotion moves it (``Backend.set_object_pose``)
+        inside a ``snapshot()``/``restore()`` pair instead."""
+        return None
+
+    def compliance_travel(self, arm: str) -> float:
+        """How far (m) the palm of ``arm`` gives way along its normal before it is rigid.
+        By default the project's robot description's
+        (:func:`rpo_framework.robot.compliance_travel`)."""
+        from .robot import compliance_travel
+
+        return compliance_travel(arm)
 
 
 class Backend(abc.ABC):
@@ -343,9 +405,12 @@ class Skill(abc.ABC):
     name: ClassVar[str]
     arms: ClassVar[tuple[str, ...]]
     subgoal_space: ClassVar[Literal["SE2", "SE3"]]
+    #: The skill's settings model (a :class:`~rpo_framework.settings.PluginSettings`);
+    #: ``None``: the keyword arguments are kept as they are.
+    Settings: ClassVar[type | None] = None
 
     def __init__(self, **settings: Any):
-        self.settings = settings
+        self.config, self.settings = _settings(self, "skill", settings)
 
     @abc.abstractmethod
     def feasible(self, params: SkillParams, cloud: CloudState, backend: Backend) -> Feasibility:
@@ -367,10 +432,12 @@ class SampleContext:
     Attributes:
         step: index of the skeleton step (0-based); ``last`` when it is the final one.
         rng: the planner's generator; samplers draw only from it.
-        surfaces: surface name -> task ``Surface`` (geometry of support surfaces).
+        surfaces: surface name -> :class:`~rpo_framework.scene.Surface` (geometry of the
+            support surfaces, world frame).
         surface_points: surface name -> observed surface cloud (ICP targets).
-        target_surface: where the object must rest after this step (``None``: the surface
-            it is on now).
+        target_surface: the name of the surface the object must rest on after this step.
+            The planner resolves it once per node (the step's target, else the surface the
+            node's cloud rests on, else the table); other callers name it (default: the table).
         fixed_subgoal: on the final step, the analytic ``T_o`` the planner will use;
             samplers may use it to choose compatible contacts.
         backend: the backend, for samplers that are allowed privileged state (``oracle``).
@@ -379,9 +446,9 @@ class SampleContext:
     step: int
     last: bool
     rng: np.random.Generator
-    surfaces: dict[str, Any] = field(default_factory=dict)
+    surfaces: dict[str, Surface] = field(default_factory=dict)
     surface_points: dict[str, np.ndarray] = field(default_factory=dict)
-    target_surface: str | None = None
+    target_surface: str = "table"
     fixed_subgoal: np.ndarray | None = None
     backend: Backend | None = None
 
@@ -390,9 +457,12 @@ class Sampler(abc.ABC):
     """Proposes skill parameters from a point cloud, in batches."""
 
     name: ClassVar[str]
+    #: The sampler's settings model (a :class:`~rpo_framework.settings.PluginSettings`);
+    #: ``None``: the keyword arguments are kept as they are.
+    Settings: ClassVar[type | None] = None
 
     def __init__(self, **settings: Any):
-        self.settings = settings
+        self.config, self.settings = _settings(self, "sampler", settings)
 
     @abc.abstractmethod
     def sample(self, cloud: CloudState, skill: Skill, context: SampleContext, n: int) -> list[SkillParams]:
@@ -403,9 +473,24 @@ class Precondition(abc.ABC):
     """A cheap test on a node's cloud before any sampling (e.g. the object is on the table)."""
 
     name: ClassVar[str]
+    #: The precondition's settings model (a :class:`~rpo_framework.settings.PluginSettings`);
+    #: ``None``: the keyword arguments are kept as they are.
+    Settings: ClassVar[type | None] = None
 
     def __init__(self, **settings: Any):
-        self.settings = settings
+        self.config, self.settings = _settings(self, "precondition", settings)
 
     @abc.abstractmethod
     def check(self, cloud: CloudState, context: SampleContext) -> PreconditionResult: ...
+
+
+def _settings(plugin: Any, kind: str, given: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """A plugin's settings: validated into its ``Settings`` model (raising an
+    :class:`~rpo_framework.errors.RpoError` that names every problem) and as a dict, or,
+    without a model, ``(None, given)``."""
+    if plugin.Settings is None:
+        return None, given
+    from .settings import validate_settings
+
+    config = validate_settings(plugin.Settings, given, f"{kind} {plugin.name!r}")
+    return config, config.model_dump()

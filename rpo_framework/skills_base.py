@@ -6,12 +6,10 @@ frame transform of the object) is realised by moving every palm in contact by th
 ``T_o``. :class:`PalmSkill` turns ``(T_pc, T_o)`` into a motion in phases:
 
 1. **transit** (execution only): from wherever the robot is to the pre-contact
-   configuration, arms the skill does not use going home: all arms at once along the
-   straight joint line when it is collision-free, else one arm at a time (in an order
-   whose intermediate configuration is free) along its line or an OMPL plan from
-   ``robot.plan_transit``, if need be through a via configuration with the palm backed
-   off and raised. Every transit is re-checked at 0.01 rad before it runs (the planner
-   checks at a coarser resolution and can let a path graze the object).
+   configuration, arms the skill does not use going home, by the skill's
+   :class:`~rpo_framework.motion.Transit` (``transit_*`` settings): straight joint lines,
+   OMPL plans from ``robot.plan_transit`` or via configurations, every path re-checked at
+   0.01 rad before it runs.
 2. **approach**: each palm moves along its normal from ``approach_distance`` behind the
    contact pose (``T_pc`` shifted along its ``+y``) onto ``T_pc``.
 3. **press**: the palm moves on along ``-y`` into the object, slowly (:meth:`PalmSkill.press`):
@@ -28,7 +26,7 @@ frame transform of the object) is realised by moving every palm in contact by th
    lift-carry-place for the grasps.
 5. **release**: the palms back off along their normals by the press plus
    ``retreat_distance``.
-6. **retract** (execution only): back to the home configuration (transit again).
+6. **retract** (execution only): back to the home configuration (a transit again).
 
 Contact refinement (paper appendix): before anything else each ``T_pc`` is moved along its
 normal to the dense-cloud point nearest to that line (:func:`refine_contact`, the rule of
@@ -37,7 +35,8 @@ the normal is the median of the cloud points within ``refine_surface_radius`` of
 point, so that depth noise does not put the contact off the face.
 
 ``feasible`` runs the two-stage FeasibleMotion of :mod:`rpo_framework.feasibility` on the
-sparse Cartesian motion (waypoints ``check_step`` / ``check_angle_deg`` apart);
+sparse Cartesian motion (a :class:`~rpo_framework.motion.CartesianMotion`, waypoints
+``check_step`` / ``check_angle_deg`` apart);
 ``execute`` densifies the checked motion (IK every ``exec_step`` / ``exec_angle_deg``,
 seeded from the checked joint path), time-parametrises it with the phase speeds and runs
 it with ``backend.execute``. The object is moved only by frictional contact with the
@@ -56,30 +55,33 @@ in :attr:`PalmSkill.arms`.
 from __future__ import annotations
 
 import abc
-import collections
 import time
 from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field
 from scipy.spatial import cKDTree
 
-from .errors import RpoError
-from .feasibility import (EXEC_JUMP, CartesianMotion, FeasibilitySettings, MotionSegment, check_motion, palm_name)
+from .cloud_cache import RootCache
+from .feasibility import EXEC_JUMP, check_motion
 from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotation_about, slerp_rotations,
                        transform_points)
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
-from .motion import interpolate_path
+from .motion import CartesianMotion, FeasibilitySettings, MotionSegment, Transit, TransitSettings
+from .robot import along_normal, palm_name
+from .settings import PluginSettings, settings_from_defaults
+from .trial import SUCCESS_CM, SUCCESS_DEG
 
 __all__ = [
     "COMMON_SETTINGS",
     "CartesianMotion",
     "LiftPalmSkill",
+    "LiftSkillSettings",
     "MotionSegment",
     "PalmSkill",
+    "PalmSkillSettings",
     "PlanarPalmSkill",
-    "along_normal",
-    "compliance_travel",
     "interpolate_poses",
     "object_frame_path",
     "palm_name",
@@ -88,57 +90,74 @@ __all__ = [
     "steps_between",
 ]
 
-#: Settings every palm skill accepts (``task.skill_settings[name]`` overrides them).
-COMMON_SETTINGS: dict[str, Any] = {
-    "press_depth": 0.001,  # m pressed into the object (beyond the compliance travel, see below)
-    "press_through_compliance": True,  # press past the wrist compliance's travel first
-    "compliance_travel": -1.0,  # m of palm compliance per arm; negative: read from the robot
-    "approach_distance": 0.05,  # m behind the contact pose where the approach starts
-    "retreat_distance": 0.05,  # m the palms back off after the manipulation
-    "speed": 0.05,  # m/s of the palms while manipulating
-    "angular_speed": 0.5,  # rad/s of the palms while manipulating
-    "approach_speed": 0.08,  # m/s approach and release
-    "press_speed": 0.01,  # m/s pressing into the object
-    "transit_speed": 1.0,  # rad/s of the fastest joint on transit moves
-    "transit_timeout": 2.0,  # s for an OMPL transit plan
-    "transit_attempts": 3,  # OMPL plans tried before a transit fails
-    "transit_check_step": 0.01,  # rad between collision checks of a transit path
-    "transit_via_back": 0.06,  # m, via configuration for hard transits: palm backed off ...
-    "transit_via_up": 0.06,  # m ... and raised
-    "return_home": True,  # retract to the home configuration after the release
-    "settle_s": 0.5,  # s of simulation after the release before measuring
-    "dt": 0.02,  # s between waypoints of the executed joint trajectories
-    "check_step": 0.02,  # m between waypoints in FeasibleMotion
-    "check_angle_deg": 10.0,  # deg between waypoints in FeasibleMotion
-    "approach_check_step": 0.08,  # m between approach / release waypoints in FeasibleMotion
-    "exec_step": 0.005,  # m between IK waypoints on execution
-    "exec_angle_deg": 2.0,  # deg between IK waypoints on execution
-    "max_joint_jump": 0.6,  # rad, FeasibleMotion
-    "min_manipulability": 2e-4,  # Yoshikawa measure, FeasibleMotion
-    # FeasibleMotion: start configurations the whole path is tried from (with 2, 7.5 % of the
-    # oracle's grasp-reorients passed on 8 benchmark poses; with 8, 22.5 %, at 1.7x the check time)
-    "start_attempts": 8,
-    "refine_contacts": True,  # contact refinement along the palm normal on the dense cloud
-    "refine_max_dist": 0.03,  # m searched either side of T_pc along the normal
-    "refine_max_offset": 0.01,  # m: no cloud point this close to the searched line, no refinement
-    "refine_surface_radius": 0.01,  # m: the depth is the median of the cloud points this near (0: the point's own)
-    "monitor_dt": 0.25,  # s between contact checks while manipulating
-    "success_cm": 3.0,
-    "success_deg": 20.0,
-    "max_tilt_deg": 5.0,  # planar skills: largest out-of-plane rotation of T_o accepted
-    "max_lift": 0.01,  # m, planar skills: largest vertical motion of T_o accepted
-}
+
+class PalmSkillSettings(PluginSettings):
+    """Settings every palm skill accepts (``task.skill_settings[name]`` overrides them); a
+    skill family or skill subclasses this model to add settings or give new defaults."""
+
+    # ---- contact: approach, press, release
+    press_depth: float = Field(0.001, description="m pressed into the object (beyond the compliance travel, see below)")
+    press_through_compliance: bool = Field(True, description="press past the wrist compliance's travel first")
+    compliance_travel: float = Field(-1.0, description="m of palm compliance per arm; negative: read from the robot")
+    approach_distance: float = Field(0.05, description="m behind the contact pose where the approach starts")
+    retreat_distance: float = Field(0.05, description="m the palms back off after the manipulation")
+
+    # ---- speeds
+    speed: float = Field(0.05, description="m/s of the palms while manipulating")
+    angular_speed: float = Field(0.5, description="rad/s of the palms while manipulating")
+    approach_speed: float = Field(0.08, description="m/s approach and release")
+    press_speed: float = Field(0.01, description="m/s pressing into the object")
+
+    # ---- transit moves (execution only)
+    transit_speed: float = Field(1.0, description="rad/s of the fastest joint on transit moves")
+    transit_timeout: float = Field(2.0, description="s for an OMPL transit plan")
+    transit_attempts: int = Field(3, description="OMPL plans tried before a transit fails")
+    transit_check_step: float = Field(0.01, description="rad between collision checks of a transit path")
+    transit_via_back: float = Field(0.06, description="m, via configuration for hard transits: palm backed off ...")
+    transit_via_up: float = Field(0.06, description="m ... and raised")
+
+    # ---- execution
+    return_home: bool = Field(True, description="retract to the home configuration after the release")
+    settle_s: float = Field(0.5, description="s of simulation after the release before measuring")
+    dt: float = Field(0.02, description="s between waypoints of the executed joint trajectories")
+
+    # ---- waypoints: FeasibleMotion's sparse checks, execution's dense IK
+    check_step: float = Field(0.02, description="m between waypoints in FeasibleMotion")
+    check_angle_deg: float = Field(10.0, description="deg between waypoints in FeasibleMotion")
+    approach_check_step: float = Field(0.08, description="m between approach / release waypoints in FeasibleMotion")
+    exec_step: float = Field(0.005, description="m between IK waypoints on execution")
+    exec_angle_deg: float = Field(2.0, description="deg between IK waypoints on execution")
+
+    # ---- FeasibleMotion thresholds (the skill's FeasibilitySettings)
+    max_joint_jump: float = Field(0.6, description="rad, FeasibleMotion")
+    min_manipulability: float = Field(2e-4, description="Yoshikawa measure, FeasibleMotion")
+    start_attempts: int = Field(8, description=(
+        "FeasibleMotion: start configurations the whole path is tried from (with 2, 7.5 % of the oracle's "
+        "grasp-reorients passed on 8 benchmark poses; with 8, 22.5 %, at 1.7x the check time)"))
+
+    # ---- contact refinement
+    refine_contacts: bool = Field(True, description="contact refinement along the palm normal on the dense cloud")
+    refine_max_dist: float = Field(0.03, description="m searched either side of T_pc along the normal")
+    refine_max_offset: float = Field(0.01, description="m: no cloud point this close to the searched line, "
+                                                       "no refinement")
+    refine_surface_radius: float = Field(0.01, description="m: the depth is the median of the cloud points this "
+                                                           "near (0: the point's own)")
+
+    # ---- measuring the execution
+    monitor_dt: float = Field(0.25, description="s between contact checks while manipulating")
+    success_cm: float = Field(SUCCESS_CM, description="cm: an execution succeeds within this distance ...")
+    success_deg: float = Field(SUCCESS_DEG, description="... and this angle (deg) of the requested subgoal")
+
+    # ---- planar skills (pull, push)
+    max_tilt_deg: float = Field(5.0, description="planar skills: largest out-of-plane rotation of T_o accepted")
+    max_lift: float = Field(0.01, description="m, planar skills: largest vertical motion of T_o accepted")
+
+
+#: The defaults every palm skill accepts (:class:`PalmSkillSettings` as a dict).
+COMMON_SETTINGS: dict[str, Any] = PalmSkillSettings().model_dump()
 
 
 # ----------------------------------------------------------------------------- SE(3) helpers
-
-
-def along_normal(T: np.ndarray, d: float) -> np.ndarray:
-    """The tip pose ``T`` moved by ``d`` along its own ``+y`` (away from the object for
-    ``d > 0``, into it for ``d < 0``)."""
-    out = np.array(T, float)
-    out[:3, 3] += d * out[:3, 1]
-    return out
 
 
 def interpolate_poses(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
@@ -187,75 +206,12 @@ def planar_about(T_o: np.ndarray, center: np.ndarray) -> np.ndarray:
     return make_transform(Rz, c_new - Rz @ c)
 
 
-# ------------------------------------------------------------------------- compliance
-
-
-_TRAVEL_CACHE: dict[str, float] = {}
-
-
-def compliance_travel(robot: Robot, arm: str) -> float:
-    """How far (m) the palm of ``arm`` gives way along its normal before it is rigid.
-
-    Uses ``robot.compliance_travel(arm)`` when the robot has it; otherwise the summed upper
-    limits of the arm's compliance joints (palm and gel, from the project's robot
-    description); 7.5 mm when neither is available.
-    """
-    fn = getattr(robot, "compliance_travel", None)
-    if callable(fn):
-        return float(fn(arm))
-    if arm not in _TRAVEL_CACHE:
-        _TRAVEL_CACHE[arm] = _travel_from_description(arm)
-    return _TRAVEL_CACHE[arm]
-
-
-def _travel_from_description(arm: str) -> float:
-    import xml.etree.ElementTree as ET
-    from importlib import resources
-
-    import yaml
-
-    try:
-        assets = resources.files("rpo_framework").joinpath("assets")
-        cfg = yaml.safe_load(assets.joinpath("yumi_palms.yaml").read_text())
-        names = set(cfg["compliance"]["joints"][arm])
-        root = ET.fromstring(assets.joinpath(cfg["urdf"]).read_text())
-        total = 0.0
-        for joint in root.iter("joint"):
-            if joint.get("name") in names and joint.get("type") == "prismatic":
-                total += float(joint.find("limit").get("upper"))
-        return total if total > 0 else 0.0075
-    except Exception:  # no description in this installation: the facts' palm travel
-        return 0.0075
-
-
 # ---------------------------------------------------------------------- contact refinement
 
 
-class _CloudTrees:
-    """KD-trees of dense clouds, kept per observed object (in its root frame) so that
-    refining contacts on a moved node cloud does not rebuild the tree."""
-
-    def __init__(self, size: int = 8):
-        self._trees: collections.OrderedDict = collections.OrderedDict()
-        self.size = size
-
-    def tree(self, cloud: CloudState) -> tuple[cKDTree, np.ndarray]:
-        """The tree over the root-frame points and the node-to-root transform."""
-        T_inv = invert(cloud.T_from_root)
-        P = cloud.points
-        key = cloud.root_key()
-        hit = self._trees.get(key)
-        if hit is None:
-            hit = cKDTree(transform_points(T_inv, P))
-            self._trees[key] = hit
-            while len(self._trees) > self.size:
-                self._trees.popitem(last=False)
-        else:
-            self._trees.move_to_end(key)
-        return hit, T_inv
-
-
-_TREES = _CloudTrees()
+#: KD-trees of dense clouds, kept per observed object (in its root frame) so that refining
+#: contacts on a moved node cloud does not rebuild the tree.
+_TREES: RootCache[cKDTree] = RootCache(8)
 
 
 def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, step: float = 0.001,
@@ -277,7 +233,7 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     P = cloud.points
     if P is None or len(P) == 0:
         return np.array(T_pc, float)
-    tree, T_inv = _TREES.tree(cloud)
+    tree, T_inv = _TREES.get(cloud, cKDTree), invert(cloud.T_from_root)
     t = np.arange(-max_dist, max_dist + step / 2, step)
     origin, direction = T_pc[:3, 3], -T_pc[:3, 1]
     samples = transform_points(T_inv, origin + t[:, None] * direction)
@@ -300,33 +256,34 @@ class PalmSkill(Skill):
     """Base of the palm skills: phases, contact refinement, FeasibleMotion and execution.
 
     A subclass sets ``name``, ``arms``, ``subgoal_space``, ``default_preconditions``,
-    optionally ``SETTINGS`` (extra settings with defaults, or new defaults of common ones)
-    and implements :meth:`object_keyframes`.
+    optionally ``Settings`` (a subclass of its family's model, e.g. :class:`PalmSkillSettings`,
+    with extra settings or new defaults of common ones) and implements
+    :meth:`object_keyframes`. A plain ``SETTINGS`` dict of ``name: default`` still works as a
+    shorthand: it extends the inherited model, each setting typed by its default.
     """
 
     name: ClassVar[str]
     arms: ClassVar[tuple[str, ...]]
     subgoal_space: ClassVar[str]
     default_preconditions: ClassVar[list[str]] = []
+    Settings: ClassVar[type[PalmSkillSettings]] = PalmSkillSettings
     SETTINGS: ClassVar[dict[str, Any]] = {}
 
+    def __init_subclass__(cls, **kwargs: Any):
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("SETTINGS"):
+            cls.Settings = settings_from_defaults(f"{cls.__name__}Settings", cls.Settings, cls.SETTINGS)
+
     def __init__(self, **settings: Any):
-        defaults = {**COMMON_SETTINGS, **self.SETTINGS}
-        unknown = sorted(set(settings) - set(defaults))
-        if unknown:
-            raise RpoError(f"skill {self.name!r}: unknown settings {unknown}; known: {', '.join(sorted(defaults))}")
-        merged = dict(defaults)
-        for k, v in settings.items():
-            d = defaults[k]
-            try:
-                merged[k] = bool(v) if isinstance(d, bool) else type(d)(v) if isinstance(d, (int, float)) else v
-            except (TypeError, ValueError):
-                raise RpoError(f"skill {self.name!r}: setting {k} must be a {type(d).__name__}, got {v!r}") from None
-        super().__init__(**merged)
+        super().__init__(**settings)
         s = self.settings
         self.feasibility_settings = FeasibilitySettings(max_joint_jump=s["max_joint_jump"],
                                                         min_manipulability=s["min_manipulability"],
                                                         start_attempts=s["start_attempts"])
+        self.transit = Transit(TransitSettings(speed=s["transit_speed"], timeout=s["transit_timeout"],
+                                               attempts=s["transit_attempts"], check_step=s["transit_check_step"],
+                                               via_back=s["transit_via_back"], via_up=s["transit_via_up"],
+                                               dt=s["dt"]), name=self.name)
 
     # ------------------------------------------------------------------ subclass hooks
 
@@ -355,7 +312,7 @@ class PalmSkill(Skill):
             return float(self.settings["press_depth"])
         travel = self.settings["compliance_travel"]
         if travel < 0:
-            travel = compliance_travel(robot, arm)
+            travel = float(robot.compliance_travel(arm))
         return float(travel + self.settings["press_depth"])
 
     def contact_poses(self, params: SkillParams, cloud: CloudState) -> dict[str, np.ndarray] | str:
@@ -481,7 +438,7 @@ class PalmSkill(Skill):
             for sg in motion.segments]}
 
         # transit to the pre-contact configuration (arms the skill does not use go home)
-        reason = self._transit(backend, motion.first_configuration(), info, "transit")
+        reason = self.transit.move(backend, motion.first_configuration(), info, "transit")
         if reason:
             return ExecutionResult(ok=False, object_pose_before=T_before, object_pose_after=backend.object_pose(),
                                    contact_kept=False, reason=reason, info=info)
@@ -507,7 +464,7 @@ class PalmSkill(Skill):
 
         # retract (the object is released: failing to get home is not a skill failure)
         if s["return_home"]:
-            reason = self._transit(backend, np.asarray(robot.home(), float), info, "retract")
+            reason = self.transit.move(backend, np.asarray(robot.home(), float), info, "retract")
             if reason:
                 info["retract"] = reason
         if s["settle_s"] > 0:
@@ -521,103 +478,6 @@ class PalmSkill(Skill):
         reason = "" if ok else f"pose error {cm:.1f} cm / {deg:.1f} deg" + ("" if contact_ok else " (contact lost)")
         return ExecutionResult(ok=ok, object_pose_before=T_before, object_pose_after=T_after, achieved_T_o=achieved,
                                error_cm=cm, error_deg=deg, contact_kept=contact_ok, reason=reason, info=info)
-
-    def _transit(self, backend: Backend, q_target: np.ndarray, info: dict, label: str) -> str:
-        """Move the robot to ``q_target`` without touching anything; a reason on failure.
-
-        All arms at once along the straight joint line when it is collision-free;
-        otherwise one arm at a time (in an order whose intermediate configuration is
-        free), each along a path from :meth:`_plan_leg`. Every path is re-checked at
-        ``transit_check_step`` before it runs.
-        """
-        robot = backend.robot
-        s = self.settings
-        fine = s["transit_check_step"]
-        q_now = np.asarray(backend.robot_configuration(), float)
-        q_target = np.asarray(q_target, float)
-        moving = [a for a in robot.arms
-                  if np.max(np.abs(q_target[robot.arm_slice(a)] - q_now[robot.arm_slice(a)])) > 1e-3]
-        if not moving:
-            return ""
-        ts = time.perf_counter()
-        if not robot.path_in_collision(np.stack([q_now, q_target]), max_step=fine):
-            self._run_path(backend, np.stack([q_now, q_target]), label)
-            info["phases"][label] = round(time.perf_counter() - ts, 4)
-            return ""
-        orders = [moving] if len(moving) == 1 else [moving, moving[::-1]]
-        for order in orders:
-            q = q_now.copy()
-            legs = []
-            for arm in order:
-                q_next = q.copy()
-                q_next[robot.arm_slice(arm)] = q_target[robot.arm_slice(arm)]
-                leg = self._plan_leg(robot, arm, q, q_next)
-                if leg is None:
-                    break
-                legs.append(leg)
-                q = q_next
-            else:
-                for leg, arm in zip(legs, order):
-                    self._run_path(backend, leg, f"{label}_{arm}")
-                info["phases"][label] = round(time.perf_counter() - ts, 4)
-                return ""
-        return f"{label}: no collision-free path for the {' and '.join(moving)} arm" + ("s" if len(moving) > 1 else "")
-
-    def _plan_leg(self, robot: Robot, arm: str, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray | None:
-        """A finely collision-free joint path moving ``arm`` from ``q_from`` to ``q_to``:
-        the straight line, an OMPL plan, or either through a via configuration with the
-        palm backed off further and raised near one end (where the palm is close to the
-        object and a planner's coarse check can let a grazing path through)."""
-        if robot.in_collision(q_from) or robot.in_collision(q_to):
-            return None
-        path = self._leg(robot, arm, q_from, q_to)
-        if path is not None:
-            return path
-        for near in (q_to, q_from):
-            via = self._via(robot, arm, near)
-            if via is None:
-                continue
-            a = self._leg(robot, arm, q_from, via)
-            b = self._leg(robot, arm, via, q_to) if a is not None else None
-            if b is not None:
-                return np.vstack([a, b[1:]])
-        return None
-
-    def _leg(self, robot: Robot, arm: str, q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray | None:
-        s = self.settings
-        fine = s["transit_check_step"]
-        line = np.stack([q_from, q_to])
-        if not robot.path_in_collision(line, max_step=fine):
-            return line
-        for _ in range(s["transit_attempts"]):
-            path = robot.plan_transit(arm, q_from, q_to, timeout=s["transit_timeout"])
-            if path is None:
-                continue
-            path = np.asarray(path, float)
-            # planners check at a coarse resolution: re-check finely before moving
-            if not robot.path_in_collision(path, max_step=fine):
-                return path
-            if len(path) == 2:
-                return None  # the planner's own check accepted the straight line: no other plan comes
-        return None
-
-    def _via(self, robot: Robot, arm: str, q: np.ndarray) -> np.ndarray | None:
-        """``q`` with ``arm``'s palm moved ``transit_via_back`` further along its normal and
-        ``transit_via_up`` up (a collision-free configuration near ``q``), or ``None``."""
-        sl = robot.arm_slice(arm)
-        T = along_normal(robot.fk(arm, q[sl]), self.settings["transit_via_back"])
-        T[2, 3] += self.settings["transit_via_up"]
-        sol = robot.ik(arm, T, q[sl])
-        if sol is None:
-            return None
-        via = np.array(q, float)
-        via[sl] = sol
-        return None if robot.in_collision(via) else via
-
-    def _run_path(self, backend: Backend, path: np.ndarray, label: str) -> None:
-        s = self.settings
-        q = interpolate_path(np.asarray(path, float), s["transit_speed"] * s["dt"])
-        backend.execute(JointTrajectory(q=q, dt=s["dt"], label=f"{self.name}:{label}"))
 
     def _densify(self, robot: Robot, seg: MotionSegment) -> np.ndarray:
         """Joint trajectory of a checked segment at the execution rate.
@@ -678,6 +538,14 @@ class PlanarPalmSkill(PalmSkill):
         return [("manipulate", np.eye(4), planar_about(T_o, c), False)]
 
 
+class LiftSkillSettings(PalmSkillSettings):
+    """The palm skills' settings and the carrying height of the skills that lift (see
+    :class:`LiftPalmSkill`)."""
+
+    lift_height: float = Field(0.05, description="m the carrying height is above the higher of start and goal")
+    carry_clearance: float = Field(0.02, description="m the rotating object keeps above its start and goal supports")
+
+
 class LiftPalmSkill(PalmSkill):
     """Skills that carry the object in SE(3) (grasp-reorient, pick-place): lift it
     vertically, carry it at a common height while rotating it about its centroid, and
@@ -686,7 +554,7 @@ class LiftPalmSkill(PalmSkill):
     its start and goal support heights."""
 
     subgoal_space = "SE3"
-    SETTINGS = {"lift_height": 0.05, "carry_clearance": 0.02}
+    Settings = LiftSkillSettings
 
     def object_keyframes(self, T_o, cloud, backend):
         s = self.settings

@@ -45,13 +45,13 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from ..errors import RpoError
+from ..trial import SUCCESS_CM, SUCCESS_DEG
 from .problems import SHAPES, SKELETONS, SKIPPED, is_flip, random_problem, shape_ranges, skeleton_skills
 from .single_step import SamplerSpec, _jsonable, _split_list, resolve_samplers, run_pool
 from .stats import mean_ci, wilson_interval
 
 #: Defaults of the protocol (the paper: 200 problems per skeleton, a 5 minute budget).
 TRIALS, FIRST_SEED, BUDGET_S = 30, 1000, 60.0
-SUCCESS_CM, SUCCESS_DEG = 3.0, 20.0
 #: Failure modes of the planner (``FailureMode`` values), in table order.
 MODES = ("precondition", "colliding_start", "colliding_goal", "infeasible_path", "no_sample")
 #: What became of a trial.
@@ -314,15 +314,13 @@ def warm_up(backend: str) -> None:
                                   "object": {"shape": {"type": "cuboid", "size": [0.06, 0.06, 0.06]},
                                              "start": {"surface": "table", "xy": [0.35, 0.0]}}}))
         robot = b.robot
-        q = np.asarray(robot.home(), float) if callable(getattr(robot, "home", None)) else np.zeros(14)
+        q = np.asarray(robot.home(), float)
         q_arms = {arm: q[robot.arm_slice(arm)] for arm in ("left", "right")}
         tips = {arm: robot.fk(arm, q_arm) for arm, q_arm in q_arms.items()}
         for arm, q_arm in q_arms.items():
             robot.ik(arm, tips[arm], q_arm)
-            if callable(getattr(robot, "jacobian", None)):
-                robot.jacobian(arm, q_arm)
-        if callable(getattr(robot, "ik_local", None)):
-            robot.ik_local(tips, q_arms)
+            robot.jacobian(arm, q_arm)
+        robot.ik_local(tips, q_arms)
     finally:
         b.close()
     _WARM.add(backend)
