@@ -13,7 +13,9 @@ within 3 cm and 20 degrees.
 Reported per skill: the fraction of samples that pass FeasibleMotion, the execution
 success rate among executed feasible samples (with a 95% Wilson interval), how often the
 palms kept contact, the mean pose error of executions, and median times of one
-feasibility check and of one execution.
+feasibility check and of one execution. Where the proposals say their kind
+(``info["turn"]``: a grasp-reorient's flip, keep, quarter turn), the same counts follow
+per kind.
 
     python benchmarks/skills.py                       # 20 cuboids x 5 poses, all skills
     python benchmarks/skills.py --cuboids 5 --poses 2 --skills pull_right,grasp_reorient
@@ -78,7 +80,7 @@ def main(argv=None) -> int:
     sampler = reg.create("sampler", "oracle")
     rng = np.random.default_rng(a.seed)
     stats = {s: {"samples": 0, "feasible": 0, "exec": 0, "ok": 0, "contact": 0, "cm": [], "deg": [],
-                 "t_check": [], "t_exec": [], "modes": {}} for s in skills}
+                 "t_check": [], "t_exec": [], "modes": {}, "kinds": {}} for s in skills}
     t0 = time.perf_counter()
     print(f"{a.cuboids} cuboids (sides {a.size_min:.2f}-{a.size_max:.2f} m) x {a.poses} start poses, "
           f"{a.samples} oracle samples per skill, backend {a.backend}")
@@ -109,6 +111,10 @@ def main(argv=None) -> int:
                         st["modes"][mode] = st["modes"].get(mode, 0) + count
                     st["modes"]["no_sample"] = st["modes"].get("no_sample", 0) + trial.missing
                     st["feasible"] += len(trial.feasible)
+                    for c in trial.checks:  # per kind of proposal (a grasp-reorient's turn)
+                        kind = st["kinds"].setdefault(c.params.info.get("turn"), [0, 0, 0, 0])
+                        kind[0] += 1
+                        kind[1] += int(c.feasibility.ok)
                     for ex in trial.executions:
                         res = ex.result
                         st["t_exec"].append(ex.seconds)
@@ -117,6 +123,9 @@ def main(argv=None) -> int:
                         st["contact"] += int(res.contact_kept)
                         st["cm"].append(res.error_cm)
                         st["deg"].append(res.error_deg)
+                        kind = st["kinds"][ex.params.info.get("turn")]
+                        kind[2] += 1
+                        kind[3] += int(res.ok)
                         if a.verbose or not res.ok:
                             print(f"  cuboid {i} pose {j} {name}: {'ok ' if res.ok else 'FAIL'} {res.error_cm:5.2f} cm "
                                   f"{res.error_deg:5.1f} deg contact {res.contact_kept} size {np.round(size, 3)} "
@@ -146,6 +155,14 @@ def main(argv=None) -> int:
         modes = ", ".join(f"{k} {v}" for k, v in sorted(st["modes"].items()) if v)
         print(f"{name:<16}{100 * fr:>9.1f}%{100 * sr:>9.1f}%  [{100 * lo:5.1f}, {100 * hi:5.1f}]{100 * cr:>8.0f}%"
               f"{cm:>8.2f} /{deg:>5.1f}{tc:>10.1f}{te:>8.2f}   {modes}")
+    for name in skills:  # skills whose proposals say their kind: the share of each
+        kinds = {k: v for k, v in stats[name]["kinds"].items() if k is not None}
+        if not kinds:
+            continue
+        print(f"\n{name} by kind of turn (proposals checked / feasible / executed / succeeded):")
+        for k, (n, f, e, ok) in sorted(kinds.items()):
+            print(f"  {k:<8}{n:>6} {f:>6} ({100 * f / max(n, 1):5.1f} %) {e:>5} {ok:>5}"
+                  + (f" ({100 * ok / e:5.1f} %)" if e else ""))
     print(f"\n{sum(s['exec'] for s in stats.values())} executions, wall time {time.perf_counter() - t0:.0f} s")
     return 0
 
