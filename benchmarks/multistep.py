@@ -44,7 +44,8 @@ def main(argv=None) -> int:
     from rich.console import Console
 
     from rpo_framework.errors import RpoError
-    from rpo_framework.evaluation.multistep import command_line, multistep_command, summary_tables
+    from rpo_framework.evaluation.multistep import command_line, multistep_command
+    from rpo_framework.evaluation.multistep_summary import summary_tables
 
     console = Console()
     names = [s.strip() for s in a.sampler.split(",") if s.strip()]

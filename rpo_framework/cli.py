@@ -381,7 +381,8 @@ def eval_multistep(
         out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/multistep-<time>/)."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout.")) -> None:
     """The paper's multi-step protocol (Table 1): success, plan found, planning time, samples, failures; CSV and JSON."""
-    from .evaluation.multistep import command_line, multistep_command, summary_tables, to_json
+    from .evaluation.multistep import command_line, multistep_command, to_json
+    from .evaluation.multistep_summary import summary_tables
 
     kwargs = dict(skeletons=skeletons, samplers=sampler, ablations=ablation, overrides=set_ or [], trials=trials,
                   seed=seed, budget_s=budget_s, workers=workers, backend=backend, noise=noise, noise_set=noise_set or [],

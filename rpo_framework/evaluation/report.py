@@ -30,7 +30,8 @@ from typing import Any, Iterable, Sequence
 
 from ..errors import RpoError
 from . import paper
-from .multistep import CSV_FIELDS, KEY_FIELDS, MODES, summarise, trial_key
+from .multistep_records import CSV_FIELDS, KEY_FIELDS, MODES, trial_key
+from .multistep_summary import summarise
 from .problems import SKELETONS
 
 #: Fields whose difference makes two records of one trial disagree.

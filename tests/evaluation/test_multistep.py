@@ -14,8 +14,12 @@ import pytest
 from rpo_framework.cli import main
 from rpo_framework.errors import RpoError
 from rpo_framework.evaluation import multistep as ms
+from rpo_framework.evaluation.multistep_records import CSV_FIELDS, TIMING_FIELDS, write_trials
+from rpo_framework.evaluation.multistep_summary import summarise
+from rpo_framework.evaluation.multistep_trials import StepFailures, make_jobs
 from rpo_framework.evaluation.problems import (FACE_DOWN_RPY, LYING, SHAPE_RANGES, SIZE_RANGE, SKELETONS, SKIPPED,
                                                STANDING, is_flip, random_problem, shape_ranges, skeleton_skills)
+from rpo_framework.evaluation.single_step import SamplerSpec
 from rpo_framework.task import parse_task
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -100,8 +104,8 @@ def test_option_parsing():
 
 
 def test_jobs_are_seed_major_and_skip_what_makes_no_sense():
-    specs = [ms.SamplerSpec("a", "heuristic", key="a"), ms.SamplerSpec("b", "heuristic", key="b")]
-    jobs, skipped = ms.make_jobs(["cuboid", "cylinder"], ["PG", "PGP"], specs, trials=2, seed=5, budget_s=9,
+    specs = [SamplerSpec("a", "heuristic", key="a"), SamplerSpec("b", "heuristic", key="b")]
+    jobs, skipped = make_jobs(["cuboid", "cylinder"], ["PG", "PGP"], specs, trials=2, seed=5, budget_s=9,
                                  backend="pybullet", noise=None, ranges={})
     assert skipped == [{"shape": "cylinder", "skeleton": "PGP", "reason": SKIPPED["cylinder", "PGP"]}]
     assert [(j.seed, j.shape, j.skeleton, j.spec.label) for j in jobs[:6]] == [
@@ -117,7 +121,7 @@ def _report(step, passes, failures, buffers):
 
 
 def test_step_failures_found_timeout_and_replans():
-    tr = ms.StepFailures(3)
+    tr = StepFailures(3)
     tr(_report(0, 1, {"infeasible_path": 4}, [1, 3, 0]))
     tr(_report(1, 1, {"infeasible_path": 5, "precondition": 2}, [1, 3, 1]))
     tr(_report(2, 1, {"infeasible_path": 9, "precondition": 2}, [1, 3, 1]))
@@ -127,13 +131,13 @@ def test_step_failures_found_timeout_and_replans():
     assert by_step == [{"infeasible_path": 5}, {"precondition": 2, "infeasible_path": 1},
                        {"precondition": 1, "infeasible_path": 6}]
     # a timeout after step 0 with step 1's buffer empty: the rest belongs to step 2
-    tr = ms.StepFailures(3)
+    tr = StepFailures(3)
     tr(_report(0, 1, {"infeasible_path": 4}, [1, 0, 2]))
     tr(_report(0, 1, {"infeasible_path": 100}, [1, 0, 2]))  # a replan's search (pass 1, step 0 again): ignored
     assert tr.finish({"infeasible_path": 6, "colliding_goal": 1}, found=False) == [
         {"infeasible_path": 4}, {}, {"colliding_goal": 1, "infeasible_path": 2}]
     # nothing reported at all (a timeout in the first step)
-    assert ms.StepFailures(2).finish({"precondition": 3}, found=False) == [{"precondition": 3}, {}]
+    assert StepFailures(2).finish({"precondition": 3}, found=False) == [{"precondition": 3}, {}]
 
 
 # -------------------------------------------------------------------------- summaries
@@ -157,7 +161,7 @@ def test_summarise_rates_intervals_flips_and_failures():
                                                                  failed_step=1, failed_skill="grasp_reorient"),
             _rec(3, found=False, success=False, samples=900, failures={"infeasible_path": 7}), _rec(4, t=8.0),
             _rec(1, sampler="gat_cvae")]
-    rows = ms.summarise(recs)
+    rows = summarise(recs)
     assert [(r["sampler"], r["trials"]) for r in rows] == [("heuristic", 4), ("gat_cvae", 1)]
     h = rows[0]
     assert (h["successes"], h["plans_found"]) == (2, 3) and h["success_rate"] == 0.5 and h["plan_found_rate"] == 0.75
@@ -179,9 +183,9 @@ def test_trials_files_round_trip(tmp_path):
     from rpo_framework.evaluation.report import load_results
 
     recs = [_rec(1), _rec(2, found=False, success=False)]
-    files = ms.write_trials(recs, tmp_path)
+    files = write_trials(recs, tmp_path)
     with open(files["csv"]) as f:
-        assert csv.DictReader(f).fieldnames == ms.CSV_FIELDS
+        assert csv.DictReader(f).fieldnames == CSV_FIELDS
     from_csv = load_results([files["csv"]]).records
     from_json = load_results([files["trials_json"]]).records
     for a, b in zip(from_csv, from_json):
@@ -242,7 +246,7 @@ def test_missing_model_stops_the_run_with_one_message(tmp_path):
 # ---------------------------------------------------------------- a real run (slow)
 
 def _outcomes(path):
-    return [{k: v for k, v in r.items() if k not in ms.TIMING_FIELDS} for r in json.loads(Path(path).read_text())]
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in json.loads(Path(path).read_text())]
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,8 @@ import pytest
 
 from rpo_framework.cli import main
 from rpo_framework.errors import RpoError
-from rpo_framework.evaluation import multistep as ms
+from rpo_framework.evaluation.multistep_records import trial_key, write_trials
+from rpo_framework.evaluation.multistep_summary import summarise
 from rpo_framework.evaluation import report as rp
 from rpo_framework.evaluation.problems import skeleton_skills
 from rpo_framework.evaluation.stats import wilson_interval
@@ -34,8 +35,8 @@ def rec(seed, sampler="heuristic", skeleton="PG", found=True, success=True, shap
 
 def run_folder(path: Path, records, command="rpo eval multistep --trials 2", wall_s=120.0):
     """A result folder as ``rpo eval multistep`` writes it."""
-    files = ms.write_trials(records, path)
-    summary = {"kind": "multistep", "command": command, "wall_s": wall_s, "protocol": {}, "rows": ms.summarise(records),
+    files = write_trials(records, path)
+    summary = {"kind": "multistep", "command": command, "wall_s": wall_s, "protocol": {}, "rows": summarise(records),
                "files": files}
     (path / "summary.json").write_text(json.dumps(summary))
     return path
@@ -65,7 +66,7 @@ def test_runs_split_by_seed_ranges_merge_and_duplicates_are_dropped(tmp_path):
     b = run_folder(tmp_path / "b", [rec(s, success=False) for s in (1002, 1003)] + [rec(1002, sampler="gat_cvae")],
                    command="rpo eval multistep --seed 1002 --trials 2")
     res = rp.load_results([a, b / "trials.csv"])
-    keys = sorted(ms.trial_key(r) for r in res.records)
+    keys = sorted(trial_key(r) for r in res.records)
     assert len(keys) == len(set(keys)) == 5
     assert res.duplicates == 1 and res.conflicts == 1  # seed 1002 of heuristic: success in a, failure in b
     kept = next(r for r in res.records if r["seed"] == 1002 and r["sampler"] == "heuristic")
@@ -103,7 +104,7 @@ def _ms_rows(learned_plan, heuristic_plan, noisy_plan=None, n=100):
             if noisy_plan is not None:
                 recs.append(rec(i, sampler="gat_cvae", skeleton=sk, noise=True, found=i < noisy_plan[sk],
                                 success=i < noisy_plan[sk]))
-    return ms.summarise(recs)
+    return summarise(recs)
 
 
 def _verdicts(rows, single=()):
