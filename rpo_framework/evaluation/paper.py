@@ -76,7 +76,7 @@ NOISE_TOLERANCE_POINTS = 5.0
 
 #: Figure 4's orderings, as the paper's text states them: ``(claim, better, worse, skills,
 #: what the paper says)``; ``better`` / ``worse`` are sampler roles (:func:`~rpo_framework.
-#: evaluation.report.single_step_role`).
+#: evaluation.report_claims.single_step_role`).
 SINGLE_STEP_CLAIMS = [
     ("GAT > PointNet++", "gat_joint_mask", "pointnet", ("grasp_reorient", "push_right"),
      "GAT outperforms PointNet++ on grasping and pushing; similar on pulling (Fig. 4)"),

@@ -180,7 +180,7 @@ def test_summarise_rates_intervals_flips_and_failures():
 
 
 def test_trials_files_round_trip(tmp_path):
-    from rpo_framework.evaluation.report import load_results
+    from rpo_framework.evaluation.report_results import load_results
 
     recs = [_rec(1), _rec(2, found=False, success=False)]
     files = write_trials(recs, tmp_path)

@@ -11,8 +11,9 @@ from rpo_framework.cli import main
 from rpo_framework.errors import RpoError
 from rpo_framework.evaluation.multistep_records import trial_key, write_trials
 from rpo_framework.evaluation.multistep_summary import summarise
-from rpo_framework.evaluation import report as rp
 from rpo_framework.evaluation.problems import skeleton_skills
+from rpo_framework.evaluation.report_claims import claims
+from rpo_framework.evaluation.report_results import load_results
 from rpo_framework.evaluation.stats import wilson_interval
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -65,7 +66,7 @@ def test_runs_split_by_seed_ranges_merge_and_duplicates_are_dropped(tmp_path):
     a = run_folder(tmp_path / "a", [rec(s) for s in (1000, 1001, 1002)], command="rpo eval multistep --seed 1000 --trials 3")
     b = run_folder(tmp_path / "b", [rec(s, success=False) for s in (1002, 1003)] + [rec(1002, sampler="gat_cvae")],
                    command="rpo eval multistep --seed 1002 --trials 2")
-    res = rp.load_results([a, b / "trials.csv"])
+    res = load_results([a, b / "trials.csv"])
     keys = sorted(trial_key(r) for r in res.records)
     assert len(keys) == len(set(keys)) == 5
     assert res.duplicates == 1 and res.conflicts == 1  # seed 1002 of heuristic: success in a, failure in b
@@ -74,23 +75,23 @@ def test_runs_split_by_seed_ranges_merge_and_duplicates_are_dropped(tmp_path):
     assert any("disagreed" in w for w in res.warnings)
     # noise and shape are part of a trial's key: the same seed with noise is another trial
     c = run_folder(tmp_path / "c", [rec(1000, noise=True), rec(1000, shape="bottle")])
-    assert len(rp.load_results([a, c]).records) == 5 and rp.load_results([a, c]).duplicates == 0
+    assert len(load_results([a, c]).records) == 5 and load_results([a, c]).duplicates == 0
     # the same file twice: every trial a duplicate that agrees
-    res = rp.load_results([a, a / "trials.json"])
+    res = load_results([a, a / "trials.json"])
     assert len(res.records) == 3 and res.duplicates == 3 and res.conflicts == 0
 
 
 def test_an_interrupted_run_is_read_from_its_jsonl(tmp_path):
     lines = [json.dumps(rec(s)) for s in (1, 2, 3)]
     (tmp_path / "trials.jsonl").write_text("\n".join(lines) + "\n" + lines[0][:25])  # the last line cut off
-    res = rp.load_results([tmp_path])
+    res = load_results([tmp_path])
     assert [r["seed"] for r in res.records] == [1, 2, 3] and "not recorded" in res.sources[0].note
 
 
 def test_mixed_budgets_are_warned_about(tmp_path):
     a = run_folder(tmp_path / "a", [rec(1)])
     b = run_folder(tmp_path / "b", [rec(2, budget_s=30.0)])
-    assert any("different budgets" in w for w in rp.load_results([a, b]).warnings)
+    assert any("different budgets" in w for w in load_results([a, b]).warnings)
 
 
 # -------------------------------------------------------------------------- claims
@@ -108,7 +109,7 @@ def _ms_rows(learned_plan, heuristic_plan, noisy_plan=None, n=100):
 
 
 def _verdicts(rows, single=()):
-    return {c["claim"]: c["verdict"] for c in rp.claims(rows, list(single))}
+    return {c["claim"]: c["verdict"] for c in claims(rows, list(single))}
 
 
 def test_multistep_claims_hold_do_not_hold_or_are_not_measured():
@@ -119,7 +120,7 @@ def test_multistep_claims_hold_do_not_hold_or_are_not_measured():
     assert v["robust to depth noise"] == "does not hold"  # P->G: 7 points down
     v = _verdicts(_ms_rows((97, 96, 87), (32, 70, 54)))
     assert v["robust to depth noise"] == "not measured" and v["GAT > PointNet++"] == "not measured"
-    cl = {c["claim"]: c for c in rp.claims(_ms_rows((97, 96, 87), (32, 70, 54)), [])}
+    cl = {c["claim"]: c for c in claims(_ms_rows((97, 96, 87), (32, 70, 54)), [])}
     assert "PG: plan found 97.0 %" in cl["learned > heuristic (multi-step)"]["numbers"]
     assert "(intervals apart)" in cl["learned > heuristic (multi-step)"]["numbers"]
 
@@ -130,8 +131,8 @@ def test_single_step_claims(tmp_path):
         ("GAT Joint Trans", "gat_cvae", "joint_trans", 114, 70, 0.6), ("Heuristic", "heuristic", None, 114, 16, 0.2)])
     push = single_folder(tmp_path / "p", "push_right", [
         ("GAT Joint Mask", "gat_cvae", "joint_mask", 114, 100, 1.0), ("PointNet++", "pointnet_cvae", "pointnet", 114, 90, 1.0)])
-    res = rp.load_results([grasp, push])
-    cl = {c["claim"]: c for c in rp.claims([], res.single)}
+    res = load_results([grasp, push])
+    cl = {c["claim"]: c for c in claims([], res.single)}
     assert cl["GAT > PointNet++"]["verdict"] == "holds"  # above on both skills
     assert "grasp_reorient: GAT Joint Mask 52.6 %" in cl["GAT > PointNet++"]["numbers"]
     assert cl["mask > trans"]["verdict"] == "does not hold"  # 60 < 70 on grasp_reorient
@@ -200,4 +201,4 @@ def test_bad_results_are_one_message(tmp_path, capsys, make, expected):
     err = capsys.readouterr().err
     assert code == 2 and err.count("error: ") == 1 and expected in err and "Traceback" not in err, err
     with pytest.raises(RpoError):
-        rp.load_results([path])
+        load_results([path])
