@@ -7,6 +7,10 @@ path (``object.size: expected 3 positive numbers``). Unknown keys are errors.
 
 The surfaces and shapes a task holds are the scene vocabulary of :mod:`rpo_framework.scene`
 (pydantic models too, composed here); code that only reads a scene imports them from there.
+The ``planner``, ``execution`` and ``perception`` sections are
+:mod:`rpo_framework.task_settings`; reading the file and applying overrides is
+:mod:`rpo_framework.yaml_input`; the checks that need more than the schema (poses on their
+surfaces, plugin names) are :mod:`rpo_framework.task_checks`.
 
 Example::
 
@@ -24,7 +28,6 @@ Example::
 
 from __future__ import annotations
 
-import copy
 import functools
 from pathlib import Path
 from typing import Annotated, Any, Iterable, Literal, Mapping, Union
@@ -33,10 +36,31 @@ import numpy as np
 import yaml
 from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ._checks import _Model, _check_regular_file, _numbers, _os_reason, _short, _vector, _within
+from ._checks import _Model, _numbers, _vector, _within
 from .errors import RpoError
 from .geometry import make_transform, rpy_to_matrix, invert
-from .trial import SUCCESS_CM, SUCCESS_DEG
+
+# The checks beyond the schema, the run-settings sections and the YAML reading live apart;
+# every name stays importable from here.
+from .task_checks import check_plugins, check_poses
+from .task_settings import (  # noqa: F401
+    MAX_TIMEOUT_S,
+    ExecutionSettings,
+    NoiseSettings,
+    PerceptionSettings,
+    PlannerSettings,
+    VideoSettings,
+)
+from .yaml_input import (  # noqa: F401
+    MAX_TASK_BYTES,
+    MAX_YAML_DEPTH,
+    MAX_YAML_NODES,
+    _non_finite,
+    _yaml_problem,
+    apply_overrides,
+    read_text_file,
+    safe_load_yaml,
+)
 
 # The scene vocabulary the schema composes (surfaces, shapes, bounds); the names that the
 # schema itself does not use stay importable from here for existing callers.
@@ -67,33 +91,13 @@ from .scene import (  # noqa: F401
 #
 # What a task may ask for (docs/tasks.md, "Bounds"), beyond the scene's own bounds
 # (:mod:`rpo_framework.scene`: sizes, positions, angles). Everything numeric must be finite
-# (no .nan / .inf).
+# (no .nan / .inf). The budgets' bound (MAX_TIMEOUT_S) is in rpo_framework.task_settings,
+# the file and YAML bounds (MAX_TASK_BYTES, MAX_YAML_*) in rpo_framework.yaml_input.
 
 #: Object mass, kg.
 MASS_RANGE = (0.001, 5.0)
-#: Planning and replanning budgets, seconds (one day).
-MAX_TIMEOUT_S = 86400.0
-#: Task files larger than this are refused before parsing (mesh files: MAX_MESH_BYTES).
-MAX_TASK_BYTES = 1 << 20
-#: YAML nesting depth and number of values (after expanding anchors/aliases).
-MAX_YAML_DEPTH = 50
-MAX_YAML_NODES = 100_000
 #: Skeleton steps.
 MAX_SKELETON_STEPS = 100
-
-
-def _non_finite(v: Any, where: str = "", depth: int = 0) -> str | None:
-    """Where, in a tree of plain values, a float is nan or inf (``None`` when nowhere)."""
-    if isinstance(v, float):
-        return None if np.isfinite(v) else f"{where or 'value'}: not a finite number ({v})"
-    if depth > MAX_YAML_DEPTH:
-        return f"{where}: nested too deeply"
-    items = v.items() if isinstance(v, dict) else enumerate(v) if isinstance(v, list) else ()
-    for k, x in items:
-        found = _non_finite(x, f"{where}.{k}" if where else str(k), depth + 1)
-        if found:
-            return found
-    return None
 
 
 def _finite_settings(v: Any) -> Any:
@@ -101,9 +105,6 @@ def _finite_settings(v: Any) -> Any:
     if found:
         raise ValueError(found)
     return v
-
-
-_Seconds = Annotated[float, Field(gt=0, le=MAX_TIMEOUT_S)]
 
 
 Vec3 = Annotated[list[float], Field(json_schema_extra={"len": 3})]
@@ -261,63 +262,6 @@ class PreconditionChoice(_Model):
     _settings = field_validator("settings")(lambda cls, v: _finite_settings(v))
 
 
-class PlannerSettings(_Model):
-    k_max: int = Field(10, ge=1, le=1000)
-    timeout_s: _Seconds = 300.0
-    seed: int = Field(0, ge=0, le=2**63 - 1)
-
-
-class VideoSettings(_Model):
-    """The run's video, ``execution.mp4`` (``execution.gif`` where OpenCV is not installed):
-    the overview camera's picture every ``speed / fps`` seconds of simulated time, played
-    at ``fps`` (``speed`` 3: three times as fast as the robot moved), the step and phase written
-    on each frame. ``execution.video: false`` (or ``rpo run --no-video``) turns it off."""
-
-    enabled: bool = True
-    width: int = Field(288, ge=16, le=1920)
-    height: int = Field(216, ge=16, le=1080)
-    fps: float = Field(8.0, gt=0, le=60)
-    speed: float = Field(3.0, gt=0, le=100)
-    format: Literal["auto", "mp4", "gif"] = "auto"
-
-
-class ExecutionSettings(_Model):
-    success_cm: float = Field(SUCCESS_CM, gt=0, le=100)
-    success_deg: float = Field(SUCCESS_DEG, gt=0, le=180)
-    #: Before each step after the first, look again; when the object is further than
-    #: replan_cm / replan_deg from where the plan expects it, plan the rest anew.
-    replan: bool = True
-    replan_cm: float = Field(1.5, gt=0, le=100)
-    replan_deg: float = Field(5.0, gt=0, le=180)
-    replan_timeout_s: _Seconds = 60.0
-    max_replans: int = Field(3, ge=0, le=100)
-    video: VideoSettings = Field(default_factory=VideoSettings)
-
-    @field_validator("video", mode="before")
-    @classmethod
-    def _video_switch(cls, v: Any) -> Any:
-        return {"enabled": v} if isinstance(v, bool) else v
-
-
-class NoiseSettings(_Model):
-    """Depth noise: axial sigma = axial_base + axial_quadratic * z^2 (metres), lateral
-    pixel jitter sigma (pixels), depth quantisation step (metres, 0 = none)."""
-
-    enabled: bool = False
-    axial_base: float = Field(0.0012, ge=0, le=0.1)
-    axial_quadratic: float = Field(0.0019, ge=0, le=1.0)
-    lateral_px: float = Field(0.5, ge=0, le=50)
-    quantization: float = Field(0.001, ge=0, le=0.1)
-
-
-class PerceptionSettings(_Model):
-    width: int = Field(640, ge=16, le=4096)
-    height: int = Field(480, ge=16, le=4096)
-    fov_deg: float = Field(60.0, gt=1, lt=179)
-    n_points: int = Field(100, ge=8, le=100_000)
-    noise: NoiseSettings = Field(default_factory=NoiseSettings)
-
-
 def _or_a_name(what: str, inside: tuple[str, ...] = ()):
     """JSON Schema of a list whose items may also be given as a bare name (the loader's
     shorthand ``- pull_right`` for ``- {skill: pull_right}``), for editors (``rpo schema``)."""
@@ -446,117 +390,6 @@ class Task(_Model):
 # --------------------------------------------------------------------- loading and errors
 
 
-
-
-class _BoundedLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses documents nested deeper than
-    :data:`MAX_YAML_DEPTH` or holding more than :data:`MAX_YAML_NODES` values once
-    anchors/aliases are expanded ("billion laughs"), aliases that refer to themselves and
-    a key given twice in one mapping."""
-
-    def __init__(self, stream: Any):
-        super().__init__(stream)
-        self._depth = 0
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        self._depth += 1
-        try:
-            if self._depth > MAX_YAML_DEPTH:
-                raise yaml.composer.ComposerError(None, None, f"nested deeper than {MAX_YAML_DEPTH} levels",
-                                                  self.peek_event().start_mark)
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
-
-    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
-        if isinstance(node, yaml.MappingNode):
-            seen = set()
-            for key, _ in node.value:
-                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
-                    if (key.tag, key.value) in seen:
-                        raise yaml.constructor.ConstructorError(None, None, f"duplicate key {_short(key.value)}",
-                                                                key.start_mark)
-                    seen.add((key.tag, key.value))
-        return super().construct_mapping(node, deep)
-
-    def get_single_node(self) -> Any:
-        node = super().get_single_node()
-        if node is not None:
-            _check_node_graph(node)
-        return node
-
-
-def _check_node_graph(root: Any) -> None:
-    """Size and depth of a composed YAML document as the tree its aliases expand to."""
-    def kids(node: Any) -> list:
-        if isinstance(node, yaml.SequenceNode):
-            return list(node.value)
-        if isinstance(node, yaml.MappingNode):
-            return [x for pair in node.value for x in pair]
-        return []
-
-    def fail(problem: str, node: Any) -> None:
-        raise yaml.composer.ComposerError(None, None, problem, node.start_mark)
-
-    done: dict[int, tuple[int, int]] = {}
-    active: set[int] = set()
-    stack = [(root, False)]
-    while stack:
-        node, finished = stack.pop()
-        nid = id(node)
-        if finished:
-            children = kids(node)
-            size = 1 + sum(done[id(k)][0] for k in children)
-            depth = 1 + max((done[id(k)][1] for k in children), default=0)
-            active.discard(nid)
-            done[nid] = (size, depth)
-            if size > MAX_YAML_NODES:
-                fail(f"more than {MAX_YAML_NODES} values once anchors and aliases are expanded", node)
-            if depth > MAX_YAML_DEPTH:
-                fail(f"nested deeper than {MAX_YAML_DEPTH} levels once aliases are expanded", node)
-            continue
-        if nid in done:
-            continue
-        active.add(nid)
-        stack.append((node, True))
-        for k in kids(node):
-            if id(k) in active:
-                fail("an alias refers to a value that contains it", k)
-            if id(k) not in done:
-                stack.append((k, False))
-
-
-def safe_load_yaml(text: str) -> Any:
-    """``yaml.safe_load`` with bounded nesting and alias expansion (see :class:`_BoundedLoader`)."""
-    loader = _BoundedLoader(text)
-    try:
-        return loader.get_single_data()
-    finally:
-        loader.dispose()
-
-
-def read_text_file(path: Path, what: str = "task file", max_bytes: int = MAX_TASK_BYTES) -> str:
-    """The text of a user's file (``what`` names it in messages): a regular UTF-8 file of
-    at most ``max_bytes``; anything else is one :class:`RpoError` (binary data, not UTF-8,
-    a directory, unreadable, too large)."""
-    path = Path(path)
-    _check_regular_file(path, max_bytes, what, missing=f"{what} not found: {path}")
-    try:
-        with open(path, "rb") as f:
-            data = f.read(max_bytes + 1)
-    except OSError as exc:
-        raise RpoError(f"{what} {path}: cannot be read ({_os_reason(exc)})") from None
-    if len(data) > max_bytes:
-        raise RpoError(f"{what} {path} is too large (at most {max_bytes / 2**20:g} MiB)")
-    if b"\x00" in data:
-        raise RpoError(f"{path}: not a {what} (binary data; expected YAML text)")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise RpoError(f"{path}: not a {what} (not UTF-8 text: byte 0x{data[exc.start]:02x} at offset "
-                       f"{exc.start}; expected YAML text)") from None
-
-
 def _format_loc(loc: tuple) -> str:
     parts = [str(p) for p in loc if not (isinstance(p, str) and p in _UNION_TAGS)]
     return ".".join(parts) if parts else "(top level)"
@@ -581,60 +414,6 @@ def _messages(err: ValidationError) -> list[str]:
             msg = f"unknown type {e.get('input', {}).get('type') if isinstance(e.get('input'), dict) else ''!r}; expected one of cuboid, cylinder, bottle, mesh"
         out.append(f"{_format_loc(loc)}: {msg}")
     return list(dict.fromkeys(out))
-
-
-def _yaml_problem(exc: yaml.YAMLError) -> str:
-    problem = str(getattr(exc, "problem", None) or exc)
-    return problem if len(problem) <= 200 else problem[:197] + "..."
-
-
-def apply_overrides(raw: dict, overrides: Iterable[str] | Mapping[str, Any]) -> dict:
-    """Apply overrides to a raw task dict: ``dotted.key=value`` strings (values parsed as
-    YAML, as ``--set`` gives them) or a mapping of dotted keys to values (used as they are).
-    List items are addressed by index (``skeleton.0``). Every bad override is reported in
-    one :class:`RpoError`."""
-    data = copy.deepcopy(raw)
-    problems = []
-    label = "override" if isinstance(overrides, Mapping) else "--set"
-    items = overrides.items() if isinstance(overrides, Mapping) else (overrides or ())
-    for item in items:
-        if label == "override":
-            key, value = str(item[0]), copy.deepcopy(item[1])
-        else:
-            if "=" not in item:
-                problems.append(f"--set {item!r}: expected dotted.key=value")
-                continue
-            key, _, text = item.partition("=")
-            try:
-                value = safe_load_yaml(text) if text.strip() else ""
-            except yaml.YAMLError as exc:
-                problems.append(f"--set {key}: value is not valid YAML ({_yaml_problem(exc)})")
-                continue
-        found = _non_finite(value, key.strip())
-        if found:
-            problems.append(f"{label} {found}")
-            continue
-        parts = key.strip().split(".")
-        node: Any = data
-        try:
-            for p in parts[:-1]:
-                if isinstance(node, list):
-                    node = node[int(p)]
-                else:
-                    node = node.setdefault(p, {})
-                    if not isinstance(node, (dict, list)):
-                        raise KeyError(p)
-            last = parts[-1]
-            if isinstance(node, list):
-                node[int(last)] = value
-            else:
-                node[last] = value
-        except (KeyError, IndexError, ValueError, TypeError):
-            problems.append(f"{label} {key}: no such place in the task")
-    if problems:
-        raise RpoError(f"invalid {label} override", problems)
-    return data
-
 
 def parse_task(raw: Any, overrides: Iterable[str] | Mapping[str, Any] = (), source: str = "task") -> Task:
     """Validate a raw task mapping (after ``--set`` overrides) into a :class:`Task`."""
@@ -684,58 +463,3 @@ def task_schema() -> dict[str, Any]:
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rpo task",
             "description": "An rpo task file (docs/tasks.md); check one fully with `rpo validate TASK`.",
             **{k: v for k, v in schema.items() if k not in ("title", "description")}}
-
-
-def check_poses(task: Task) -> list[str]:
-    """Problems with the start and goal poses: mesh files that cannot be read, poses off
-    their surface, a goal over no surface at all."""
-    problems = []
-    if isinstance(task.object.shape, MeshShape):
-        try:
-            task.object.mesh
-        except RpoError as exc:
-            return [str(exc)]
-    try:
-        start = task.start_pose()
-    except RpoError as exc:
-        return [f"object.start: {exc}" if not str(exc).startswith("object.") else str(exc)]
-    try:
-        goal = task.goal_pose(start)
-    except RpoError as exc:
-        return [f"goal: {exc}"]
-    if not any(s.contains_xy(goal[:2, 3]) for s in task.surfaces):
-        problems.append(f"goal: the goal position {np.round(goal[:3, 3], 3).tolist()} is off every surface")
-    return problems
-
-
-def check_plugins(task: Task, registry: Any, source: str = "task") -> None:
-    """Check every plugin a task names against the registry; report all unknown names."""
-    problems = []
-
-    def need(kind: str, name: str, where: str) -> None:
-        if not registry.has(kind, name):
-            avail = ", ".join(registry.names(kind)) or "none"
-            problems.append(f"{where}: unknown {kind} {name!r} (available: {avail})")
-
-    need("backend", task.backend, "backend")
-    for i, step in enumerate(task.skeleton):
-        need("skill", step.skill, f"skeleton.{i}.skill")
-    need("sampler", task.samplers.default, "samplers.default")
-    for skill, name in task.samplers.per_skill.items():
-        need("sampler", name, f"samplers.per_skill.{skill}")
-        need("skill", skill, f"samplers.per_skill.{skill}")
-    for skill, lst in task.preconditions.items():
-        need("skill", skill, f"preconditions.{skill}")
-        for j, p in enumerate(lst):
-            need("precondition", p.name, f"preconditions.{skill}.{j}.name")
-    # each plugin's settings against its settings model (rpo_framework.settings)
-    for skill, given in task.skill_settings.items():
-        problems += registry.settings_problems("skill", skill, given, f"skill_settings.{skill}")
-    for name, given in task.samplers.settings.items():
-        problems += registry.settings_problems("sampler", name, given, f"samplers.settings.{name}")
-    for skill, lst in task.preconditions.items():
-        for j, p in enumerate(lst):
-            problems += registry.settings_problems("precondition", p.name, p.settings,
-                                                   f"preconditions.{skill}.{j}.settings")
-    if problems:
-        raise RpoError(f"{source}: invalid task", list(dict.fromkeys(problems)))

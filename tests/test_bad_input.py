@@ -19,6 +19,7 @@ import yaml
 
 from rpo_framework import scene as scene_mod
 from rpo_framework import task as task_mod
+from rpo_framework import yaml_input as yaml_input_mod
 from rpo_framework.cli import main
 from rpo_framework.datagen.format import Sample, read_manifest, read_shard, sha256_of, write_manifest, write_shard
 from rpo_framework.errors import RpoError
@@ -110,7 +111,7 @@ def _deny_reading(monkeypatch, target: Path) -> None:
             raise PermissionError(13, "Permission denied", str(file))
         return builtins.open(file, *args, **kwargs)
 
-    for module in (task_mod, scene_mod):  # task files are read by the schema, mesh files by the scene
+    for module in (yaml_input_mod, scene_mod):  # task files are read by yaml_input, mesh files by the scene
         monkeypatch.setattr(module, "open", guarded_open, raising=False)
 
 
