@@ -246,7 +246,7 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
     from .datagen.generate import check_size_range, generate
 
     size_range = check_size_range(size_range)
-    from .task import apply_overrides
+    from .yaml_input import apply_overrides
 
     oracle_settings = apply_overrides({}, oracle_set or [])  # KEY=VALUE, YAML values
     workers = workers or os.cpu_count() or 1

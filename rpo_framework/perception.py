@@ -3,7 +3,7 @@
 A backend renders, for each :class:`CameraModel`, a metric depth image (metres along the
 optical axis) and an integer label image (its own segmentation ids); this module turns
 them into world-frame points, adds the depth noise of
-:class:`rpo_framework.task.NoiseSettings`, fuses the cameras per segment and builds the
+:class:`rpo_framework.task_settings.NoiseSettings`, fuses the cameras per segment and builds the
 :class:`rpo_framework.interfaces.Observation`.
 
 Camera frames follow OpenGL (the convention of pybullet's and SAPIEN's renderers): the
@@ -194,7 +194,7 @@ def depth_to_points(camera: CameraModel, depth: np.ndarray, mask: np.ndarray, no
                     pixel_offset: tuple[float, float] = (0.5, 0.5)) -> np.ndarray:
     """World points (K, 3) of the pixels of ``mask`` in a metric ``depth`` image.
 
-    With ``noise`` (a :class:`~rpo_framework.task.NoiseSettings` whose ``enabled`` is
+    With ``noise`` (a :class:`~rpo_framework.task_settings.NoiseSettings` whose ``enabled`` is
     true) each depth gets axial Gaussian noise of sigma ``axial_base + axial_quadratic *
     z**2``, each pixel position a lateral Gaussian jitter of ``lateral_px`` pixels, and the
     noisy depth is quantised to multiples of ``quantization`` metres; all draws come from

@@ -154,7 +154,7 @@ class RecordingBackend:
 
 class ExecutionRecorder:
     """Records an execution on ``backend`` (see the module notes); ``video`` is a
-    :class:`~rpo_framework.task.VideoSettings` or ``None`` (no video).
+    :class:`~rpo_framework.task_settings.VideoSettings` or ``None`` (no video).
 
     ``begin_step`` returns the backend to give the step's skill, ``end_step`` takes the
     skill's result; ``close`` stops listening and finishes the video."""

@@ -112,7 +112,8 @@ def _calls(step: dict, i: int, src: str) -> list[tuple]:
 
 def load_run(folder: str | Path, registry: Any = None) -> RunRecord:
     """Read and check a run's folder; one :class:`RpoError` naming the problem otherwise."""
-    from .task import load_task, read_text_file
+    from .task import load_task
+    from .yaml_input import read_text_file
 
     folder = Path(folder)
     if not folder.exists():

@@ -230,7 +230,7 @@ def cloud_offset(planned: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray,
 def open_session(task: Task, registry: Registry | None = None, seed: int | None = None) -> Session:
     """Instantiate the task's plugins and build its scene."""
     registry = registry or get_registry()
-    from .task import check_plugins
+    from .task_checks import check_plugins
 
     check_plugins(task, registry, source=task.name)
     seed = task.planner.seed if seed is None else seed

@@ -158,7 +158,7 @@ def _open_encoder(fmt: str, folder: Path, width: int, height: int, fps: float) -
 class VideoRecorder:
     """Films a backend on the simulated clock (see the module notes).
 
-    ``settings`` is a :class:`~rpo_framework.task.VideoSettings`. Call :meth:`advance` with
+    ``settings`` is a :class:`~rpo_framework.task_settings.VideoSettings`. Call :meth:`advance` with
     the simulated time whenever it moves on, :meth:`set_label` when the step or phase
     changes, and :meth:`finish` at the end (it takes the last frame and closes the file).
     """

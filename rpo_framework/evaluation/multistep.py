@@ -134,7 +134,8 @@ def noise_settings(enabled: bool, items: Iterable[str] | None = ()) -> dict[str,
     checked by the schema and returned in full (every parameter)."""
     from pydantic import ValidationError
 
-    from ..task import NoiseSettings, apply_overrides
+    from ..task_settings import NoiseSettings
+    from ..yaml_input import apply_overrides
 
     items = list(items or ())
     if not enabled and not items:

@@ -82,7 +82,7 @@ def load_ablation(path: str | Path) -> SamplerSpec:
     description: TEXT}`` (only ``sampler`` is required; ``label`` defaults to the file's stem)."""
     import yaml
 
-    from ..task import read_text_file, safe_load_yaml
+    from ..yaml_input import read_text_file, safe_load_yaml
 
     path = Path(path)
     text = read_text_file(path, "ablation file")  # bounded UTF-8: one message for anything else
@@ -120,7 +120,7 @@ def apply_setting_overrides(specs: list[SamplerSpec], overrides: Iterable[str]) 
     ``KEY.key=value``, where ``KEY`` is a sampler's name or an ablation file's stem, only for
     those. Keys are dotted paths into the settings (``checkpoints.pull_right=DIR``); values
     are parsed as YAML, as in the other commands' ``--set``."""
-    from ..task import apply_overrides
+    from ..yaml_input import apply_overrides
 
     selectors = {s.key for s in specs} | {s.sampler for s in specs}
     for item in overrides or ():
