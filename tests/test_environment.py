@@ -50,3 +50,21 @@ def test_a_skip_for_a_missing_package_fails_the_run(pytester):
 ])
 def test_which_skips_count_as_missing_packages(reason, counts):
     assert skip_is_for_a_missing_package(reason) is counts
+
+
+def test_pyproject_lists_every_package_folder():
+    """A folder with an ``__init__.py`` that pyproject.toml does not list is left out of a
+    built wheel (the editable install hides it)."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(cfg["packages"])
+    folders = {name: root / path for name, path in cfg["package-dir"].items()}
+    folders.setdefault("rpo", root / "rpo")
+    found = set()
+    for name, folder in folders.items():
+        for init in folder.rglob("__init__.py"):
+            rel = init.parent.relative_to(folder).parts
+            found.add(".".join((name, *rel)))
+    assert found - listed == set()
