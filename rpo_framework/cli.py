@@ -206,6 +206,9 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
                                                            help="Cuboid side lengths MIN MAX in metres (recorded in the manifest)."),
             oracle_set: Optional[List[str]] = typer.Option(None, "--oracle-set",
                                                            help="Oracle sampler setting KEY=VALUE (YAML value; recorded in the manifest); repeatable."),
+            compact: bool = typer.Option(False, "--compact",
+                                         help="Store only what training reads (about 2.5 kB a sample instead of 143 kB; "
+                                              "small enough to commit)."),
             inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit."),
             export_view: Optional[Path] = typer.Option(None, "--export-view",
                                                        help="Write the training view of this dataset folder to --out (a *.view.npz file) and exit.")) -> None:
@@ -262,7 +265,7 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
 
         man = generate(skill, samples, out_dir, workers=workers, executor=executor, address=address, seed=seed,
                        shard_size=shard_size, resume=resume, backend=backend, size_range=tuple(size_range),
-                       oracle_settings=oracle_settings, on_progress=on_progress)
+                       oracle_settings=oracle_settings, on_progress=on_progress, compact=compact)
     out.print(f"{man['samples']} samples of {skill} from {man['objects']} objects in {len(man['shards'])} shards "
               f"({man['attempts']} attempts) in {out_dir}/")
 

@@ -29,6 +29,12 @@ key                           shape / dtype      meaning
 
 ``manifest.json``: ``{"skill", "arms", "format_version", "mask_threshold", "shards":
 [{"file", "samples", "sha256", "seeds"}], "samples", "attempts", "stats"}``.
+
+A *compact* dataset (``rpo datagen --compact``; ``"compact": true`` in the manifest) has
+the same keys, but each sample's dense cloud is its downsampled cloud and each surface
+cloud is thinned to at most :data:`COMPACT_SURFACE_POINTS` points: about 2.5 kB per
+sample instead of 143 kB, small enough to commit, and every reader works unchanged
+(training reads only the downsampled cloud, mask and poses).
 """
 
 from __future__ import annotations
@@ -48,6 +54,8 @@ from ..errors import RpoError
 FORMAT_VERSION = 1
 #: A point of the cloud is in X_mask when it ends within this distance (m) of the surface.
 MASK_THRESHOLD = 0.006
+#: A compact shard keeps at most this many points of each surface cloud (evenly strided).
+COMPACT_SURFACE_POINTS = 256
 
 
 @dataclass
@@ -67,16 +75,26 @@ class Sample:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def write_shard(path: Path, samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, Any]) -> str:
+def write_shard(path: Path, samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, Any],
+                compact: bool = False) -> str:
     """Write ``samples`` atomically to ``path`` (.npz); returns the file's sha256."""
-    return write_bytes(path, shard_bytes(samples, arms, meta))
+    return write_bytes(path, shard_bytes(samples, arms, meta, compact=compact))
 
 
-def shard_bytes(samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, Any]) -> bytes:
+def _thin(points: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` rows of ``points``, evenly strided (deterministic)."""
+    if len(points) <= n:
+        return points
+    return points[np.linspace(0, len(points) - 1, n).round().astype(np.int64)]
+
+
+def shard_bytes(samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, Any], compact: bool = False) -> bytes:
     """The bytes of the ``.npz`` shard file of ``samples`` (what :func:`write_shard` writes;
-    a Ray worker returns them to the driver, which writes them with :func:`write_bytes`)."""
+    a Ray worker returns them to the driver, which writes them with :func:`write_bytes`).
+    ``compact``: the dense clouds are the downsampled ones and the surface clouds are
+    thinned (see the module doc)."""
     S = len(samples)
-    dense = [np.asarray(s.points, np.float32) for s in samples]
+    dense = [np.asarray(s.points_ds if compact else s.points, np.float32) for s in samples]
     offsets = np.concatenate([[0], np.cumsum([len(d) for d in dense])]).astype(np.int64)
     # surfaces: deduplicate identical clouds (the table is the same for most samples)
     surf_list: list[np.ndarray] = []
@@ -84,6 +102,8 @@ def shard_bytes(samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, 
     surface_index = np.zeros(S, np.int64)
     for i, s in enumerate(samples):
         sp = np.asarray(s.surface_points, np.float32)
+        if compact:
+            sp = _thin(sp, COMPACT_SURFACE_POINTS)
         key = hashlib.sha1(sp.tobytes()).digest()
         if key not in surf_keys:
             surf_keys[key] = len(surf_list)
@@ -104,7 +124,8 @@ def shard_bytes(samples: Sequence[Sample], arms: Sequence[str], meta: dict[str, 
         "object_id": np.array([s.object_id for s in samples], np.int64),
         "object_size": np.array([s.object_size for s in samples], np.float64).reshape(S, 3),
         "seed": np.array([s.seed for s in samples], np.int64),
-        "meta": np.array(json.dumps({**meta, "arms": list(arms), "format_version": FORMAT_VERSION})),
+        "meta": np.array(json.dumps({**meta, "arms": list(arms), "format_version": FORMAT_VERSION,
+                                     "compact": bool(compact)})),
     }
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
@@ -274,6 +295,8 @@ def _manifest_problems(m: Any) -> list[str]:
         problems.append("format_version: expected an integer")
     elif fv > FORMAT_VERSION:
         problems.append(f"format_version: {fv} is newer than this rpo reads ({FORMAT_VERSION})")
+    if "compact" in m and not isinstance(m["compact"], bool):
+        problems.append("compact: expected true or false")
     for k in ("seed", "shard_size", "samples", "attempts"):
         if k in m and not _is_count(m[k]):
             problems.append(f"{k}: expected a non-negative integer")

@@ -176,13 +176,15 @@ def shard_seeds(seed: int, shard: int, n: int) -> list[int]:
 
 def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str | None, backend: str = "pybullet",
                size_range: tuple[float, float] = SIZE_RANGE, oracle_settings: dict[str, Any] | None = None,
-               max_attempts_factor: int = 30, progress_queue: Any = None,
+               compact: bool = False, max_attempts_factor: int = 30, progress_queue: Any = None,
                code_version: str | None = None) -> dict[str, Any]:
     """Generate shard ``shard`` and write it atomically into ``out_dir``; returns its
     manifest entry. With ``out_dir=None`` nothing is written: the entry carries the
     shard file's bytes under ``"data"`` (and their sha256), for the caller to write
     (a Ray worker hands them back to the driver). ``code_version`` (default: this
-    installation's) is recorded in the shard's meta."""
+    installation's) is recorded in the shard's meta. ``compact``: see
+    :mod:`~rpo_framework.datagen.format` (the samples are the same, only what is stored
+    of their clouds differs)."""
     from ..registry import get_registry
 
     reg = get_registry()
@@ -214,7 +216,7 @@ def make_shard(skill: str, seed: int, shard: int, shard_size: int, out_dir: str 
             "seed": seed, "attempt_seeds": used, "stats": stats.as_dict()}
     entry = {"file": name, "shard": shard, "samples": len(kept), "stats": stats.as_dict(),
              "objects": sorted({s.object_id for s in kept})}
-    data = shard_bytes(kept, arms, meta)
+    data = shard_bytes(kept, arms, meta, compact=compact)
     # compute time of this shard (in the manifest only: the shard file stays a pure
     # function of the seed and the shard index)
     entry["seconds"] = round(time.perf_counter() - t_start, 1)
@@ -227,14 +229,18 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
              address: str | None = None, seed: int = 0, shard_size: int = 50, resume: bool = False,
              backend: str = "pybullet", size_range: tuple[float, float] = SIZE_RANGE,
              oracle_settings: dict[str, Any] | None = None, retries: int = RAY_RETRIES,
-             on_progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
+             on_progress: Callable[[dict], None] | None = None, compact: bool = False) -> dict[str, Any]:
     """Generate ``samples`` kept samples of ``skill`` into ``out_dir`` (see module doc).
 
     With ``executor="ray"`` the shards are Ray tasks (see :func:`_run_ray`): a shard is
     retried up to ``retries`` times when its worker dies or it raises a transient error;
     a shard that still fails is left out, the others are written, and an
     :class:`RpoError` naming the failed shard ids is raised at the end (``resume=True``
-    makes them later)."""
+    makes them later).
+
+    ``compact=True`` stores only what training reads of each sample's clouds (see
+    :mod:`~rpo_framework.datagen.format`); a resumed dataset keeps the choice it was
+    made with."""
     from ..registry import get_registry
 
     reg = get_registry()
@@ -250,7 +256,7 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
     manifest = read_manifest(out_dir) if resume and (out_dir / "manifest.json").exists() else {
         "skill": skill, "arms": list(reg.get("skill", skill).arms), "format_version": 1, "seed": seed,
         "shard_size": shard_size, "mask_threshold": MASK_THRESHOLD, "code_version": __version__,
-        "size_range": list(size_range), "oracle_settings": oracle_settings, "shards": []}
+        "size_range": list(size_range), "oracle_settings": oracle_settings, "compact": bool(compact), "shards": []}
     # datasets from before the size range was an option used the default
     made_with = check_size_range(manifest.get("size_range", SIZE_RANGE))
     if resume and (manifest["skill"] != skill or manifest["seed"] != seed or manifest["shard_size"] != shard_size):
@@ -264,6 +270,10 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
         raise RpoError(f"{out_dir}: --resume needs the same --oracle-set values as the run that made it "
                        f"({manifest.get('oracle_settings') or 'none'}; this run asks for {oracle_settings or 'none'})")
     manifest["oracle_settings"] = oracle_settings
+    if bool(manifest.get("compact", False)) != bool(compact):
+        raise RpoError(f"{out_dir}: --resume needs the same --compact choice as the run that made it "
+                       f"(it was made {'with' if manifest.get('compact') else 'without'} --compact)")
+    manifest["compact"] = bool(compact)
     done = {s["shard"] for s in manifest["shards"]}
     # a shard written whole but not yet in the manifest (killed between the two) is adopted
     for i in range(n_shards):
@@ -299,7 +309,8 @@ def generate(skill: str, samples: int, out_dir: Path, *, workers: int = 2, execu
             on_progress({**counters, "elapsed_s": el, "per_min": rate,
                          "eta_s": (samples - counters["kept"]) / (rate / 60) if rate > 0 else None})
 
-    args = [(skill, seed, i, shard_size, str(out_dir), backend, tuple(size_range), oracle_settings) for i in todo]
+    args = [(skill, seed, i, shard_size, str(out_dir), backend, tuple(size_range), oracle_settings, bool(compact))
+            for i in todo]
     failed: dict[int, str] = {}
     if executor == "ray":
         failed = _run_ray(args, address, out_dir, record, tick, retries=retries)

@@ -79,6 +79,28 @@ def test_oracle_settings_are_recorded_and_kept_on_resume(tmp_path):
         generate("pull_right", 1, tmp_path / "bad", workers=1, oracle_settings={"nope": 1})
 
 
+def test_a_compact_dataset_holds_the_same_training_samples_in_a_fraction_of_the_bytes(dataset, tmp_path):
+    from rpo_framework.learning.data import SkillDataset
+
+    generate("pull_right", 2, tmp_path, workers=1, seed=3, shard_size=1, compact=True)
+    man = read_manifest(tmp_path)
+    assert man["compact"] is True and read_manifest(dataset)["compact"] is False
+    full = [x for p in shard_paths(dataset) for x in iter_samples(p)]
+    small = [x for p in shard_paths(tmp_path) for x in iter_samples(p)]
+    assert [x.seed for x in full] == [x.seed for x in small]
+    for x, y in zip(full, small):
+        for k in ("points_ds", "T_o", "T_o_requested", "mask"):
+            np.testing.assert_array_equal(getattr(x, k), getattr(y, k))
+        np.testing.assert_array_equal(y.points, y.points_ds)
+        assert 0 < len(y.surface_points) <= 256 < len(x.surface_points)
+    size = lambda d: sum(p.stat().st_size for p in shard_paths(d))  # noqa: E731
+    assert size(tmp_path) * 10 < size(dataset)
+    a, b = SkillDataset(dataset), SkillDataset(tmp_path)
+    assert len(a) == len(b) == 2
+    with pytest.raises(RpoError, match="same --compact"):
+        generate("pull_right", 3, tmp_path, workers=1, seed=3, shard_size=1, resume=True)
+
+
 # The Ray executor (--executor ray) is tested on a real two-node Ray cluster in
 # test_datagen_ray.py: the same output, written by the driver; killed workers; resume.
 
