@@ -285,7 +285,6 @@ def _path(motion: CartesianMotion, robot: Robot, world: _World, backend: Backend
     """Stage 2 from ``q_start``; ``None`` when the path is feasible (``seg.q`` filled)."""
     arms = motion.arms
     segs = motion.segments
-    q_rest = np.asarray(motion.q_rest, float)
     lo, hi = _limits(robot, st.joint_limit_margin)
     solved: list[np.ndarray | None] = [None] * len(segs)
     order = [(i, +1) for i in range(motion.start_segment, len(segs))] + \

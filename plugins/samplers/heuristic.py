@@ -210,7 +210,6 @@ class HeuristicSampler(Sampler):
         s, rng = self.settings, ctx.rng
         T_root = cloud.T_from_root
         pts = transform_points(T_root, model.points)
-        normals = transform_vectors(T_root, model.normals)
         planes = [pl.transformed(T_root) for pl in model.planes]
         surf_name = ctx.target_surface
         surf = self._surface(ctx, surf_name)

@@ -149,9 +149,9 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
         md += [_md_table(["skeleton", "sampler", "n", "plan found %", "paper %", "success %", "time s (median / mean)",
                           "paper time s", "samples / plan", "pose error cm / ° (successes)", "paper cm / °",
                           "success: other / flips", "budget s"], t), ""]
-        md += [f"The paper's *Learned* rows are set beside `gat_cvae` (joint mask), its *Hand Designed* ones beside "
-               f"`heuristic`; the paper planned with a 5 minute budget on 200 problems per skeleton. Flips (goals on "
-               f"the face opposite the start's) are counted apart in the last-but-one column.", ""]
+        md += ["The paper's *Learned* rows are set beside `gat_cvae` (joint mask), its *Hand Designed* ones beside "
+               "`heuristic`; the paper planned with a 5 minute budget on 200 problems per skeleton. Flips (goals on "
+               "the face opposite the start's) are counted apart in the last-but-one column.", ""]
         md += [f"![Table 1]({rel(plot_table1(base, plots_dir / 'table1.png'))})", "",
                f"![planning time]({rel(plot_planning_time(res.records, base, plots_dir / 'planning_time.png'))})", ""]
         md += [_commands(res, _sources_of(res, lambda r: r["shape"] == "cuboid" and not r["noise"])), ""]

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from rpo_framework import cloud as cloud_mod
 from rpo_framework.cli import main
 from rpo_framework.cloud import (MIN_CLOUD_POINTS, cloud_goal_poses, cloud_object, load_cloud_object,
                                  open_cloud_session, parse_frame, planning_task, read_cloud, run_cloud_task,

@@ -4,7 +4,7 @@ palm angles over the full circle, flips, and (with a backend) reachable palms on
 import numpy as np
 import pytest
 
-from rpo_framework.geometry import make_transform, rotation_about, transform_points
+from rpo_framework.geometry import transform_points
 from rpo_framework.interfaces import CloudState, SampleContext
 from rpo_framework.scene import Surface
 from rpo_framework.task import parse_task
