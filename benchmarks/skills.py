@@ -15,16 +15,21 @@ success rate among executed feasible samples (with a 95% Wilson interval), how o
 palms kept contact, the mean pose error of executions, and median times of one
 feasibility check and of one execution. Where the proposals say their kind
 (``info["turn"]``: a grasp-reorient's flip, keep, quarter turn), the same counts follow
-per kind.
+per kind. ``--reasons N`` adds each skill's N most common rejection reasons (the
+check's own words, numbers replaced by ``#``, so that "carry: right waypoint #/# has no
+IK solution" is counted as one reason).
 
     python benchmarks/skills.py                       # 20 cuboids x 5 poses, all skills
+    python benchmarks/skills.py --executions 0 --reasons 8   # feasible shares and why the rest fail
     python benchmarks/skills.py --cuboids 5 --poses 2 --skills pull_right,grasp_reorient
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import functools
+import re
 import sys
 import time
 from pathlib import Path
@@ -38,6 +43,12 @@ from rpo_framework.geometry import FACE_DOWN_RPY
 
 SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
 START_X, START_Y = (0.30, 0.45), (-0.15, 0.15)
+
+
+def reason_key(reason: str) -> str:
+    """A rejection reason with its numbers replaced by ``#`` (waypoint indices, jump sizes),
+    so that one kind of failure is counted once."""
+    return re.sub(r"-?\d+(\.\d+)?", "#", reason or "").strip()
 
 
 def make_task(size, xy, yaw_deg, rpy, backend: str):
@@ -66,6 +77,8 @@ def main(argv=None) -> int:
     ap.add_argument("--size-max", type=float, default=0.10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--verbose", action="store_true", help="print every execution")
+    ap.add_argument("--reasons", type=int, default=0, metavar="N",
+                    help="print each skill's N most common rejection reasons")
     a = ap.parse_args(argv)
 
     from rpo_framework.interfaces import CloudState, SampleContext
@@ -80,7 +93,8 @@ def main(argv=None) -> int:
     sampler = reg.create("sampler", "oracle")
     rng = np.random.default_rng(a.seed)
     stats = {s: {"samples": 0, "feasible": 0, "exec": 0, "ok": 0, "contact": 0, "cm": [], "deg": [],
-                 "t_check": [], "t_exec": [], "modes": {}, "kinds": {}} for s in skills}
+                 "t_check": [], "t_exec": [], "modes": {}, "kinds": {},
+                 "reasons": collections.Counter()} for s in skills}
     t0 = time.perf_counter()
     print(f"{a.cuboids} cuboids (sides {a.size_min:.2f}-{a.size_max:.2f} m) x {a.poses} start poses, "
           f"{a.samples} oracle samples per skill, backend {a.backend}")
@@ -115,6 +129,8 @@ def main(argv=None) -> int:
                         kind = st["kinds"].setdefault(c.params.info.get("turn"), [0, 0, 0, 0])
                         kind[0] += 1
                         kind[1] += int(c.feasibility.ok)
+                        if not c.feasibility.ok:
+                            st["reasons"][(c.params.info.get("turn"), reason_key(c.feasibility.reason))] += 1
                     for ex in trial.executions:
                         res = ex.result
                         st["t_exec"].append(ex.seconds)
@@ -163,6 +179,16 @@ def main(argv=None) -> int:
         for k, (n, f, e, ok) in sorted(kinds.items()):
             print(f"  {k:<8}{n:>6} {f:>6} ({100 * f / max(n, 1):5.1f} %) {e:>5} {ok:>5}"
                   + (f" ({100 * ok / e:5.1f} %)" if e else ""))
+    if a.reasons:
+        for name in skills:
+            reasons = stats[name]["reasons"]
+            if not reasons:
+                continue
+            total = sum(reasons.values())
+            print(f"\n{name}: the {min(a.reasons, len(reasons))} most common of {total} rejections "
+                  "(kind of proposal, reason):")
+            for (kind, why), count in reasons.most_common(a.reasons):
+                print(f"  {count:>6} ({100 * count / total:4.1f} %)  {kind or '':<8}{why}")
     print(f"\n{sum(s['exec'] for s in stats.values())} executions, wall time {time.perf_counter() - t0:.0f} s")
     return 0
 
