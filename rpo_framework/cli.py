@@ -207,7 +207,7 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
             oracle_set: Optional[List[str]] = typer.Option(None, "--oracle-set",
                                                            help="Oracle sampler setting KEY=VALUE (YAML value; recorded in the manifest); repeatable."),
             compact: bool = typer.Option(False, "--compact",
-                                         help="Store only what training reads (about 2.5 kB a sample instead of 143 kB; "
+                                         help="Store only what training reads (about 4.5 kB a sample instead of 143 kB; "
                                               "small enough to commit)."),
             inspect: Optional[Path] = typer.Option(None, "--inspect", help="Print what a dataset folder holds and exit."),
             export_view: Optional[Path] = typer.Option(None, "--export-view",

@@ -32,7 +32,7 @@ key                           shape / dtype      meaning
 
 A *compact* dataset (``rpo datagen --compact``; ``"compact": true`` in the manifest) has
 the same keys, but each sample's dense cloud is its downsampled cloud and each surface
-cloud is thinned to at most :data:`COMPACT_SURFACE_POINTS` points: about 2.5 kB per
+cloud is thinned to at most :data:`COMPACT_SURFACE_POINTS` points: about 4.5 kB per
 sample instead of 143 kB, small enough to commit, and every reader works unchanged
 (training reads only the downsampled cloud, mask and poses).
 """
