@@ -33,15 +33,17 @@ skeleton:
 #
 # Samplers: the learned gat_cvae for every step, with the grasp-reorient and pick-place
 # models of models/wide/ (trained on cuboids up to 17 cm: the 16 cm book is larger than
-# the main datasets' 5-10 cm). Measured on this task (rpo run ... --seed S, two at a time):
-#   gat_cvae, seeds 0-4: plans found for all five (12-102 s); 2 of 5 succeed: seed 0
-#     (0.86 cm) and seed 1 (its grasp-reorient ends 4.6 cm off, the replan finds a
-#     pick-place in 4 s, 1.2 cm). Seed 2's pick-place ends the book 90 deg off; seeds 3 and
-#     4 miss the grasp-reorient's subgoal (90 deg / 3.9 cm off) and no pick-place from
-#     where the book ends is found in the replan's 60 s.
-#   heuristic (--set samplers.default=heuristic), seeds 0-4: 4 of 5 succeed, plans in 2-27 s
-#     (seed 4's second pull misses its subgoal by 4.3 cm and the replan finds nothing).
-# The task runs seed 1 of the learned sampler: plan in about 20 s, one replan.
+# the main datasets' 5-10 cm). Measured on this task on 2026-12-20 (rpo run ... --seed S
+# --no-video, two runs at a time):
+#   gat_cvae, seeds 0-4: plans found for all five (9-78 s); 4 of 5 succeed, final errors
+#     0.2-1.7 cm. Seed 0's grasp-reorient ends 3.4 cm / 90 deg off its subgoal and the
+#     replan finds a pick-place from there in 4 s (1.2 cm); seed 4's ends 2.6 cm / 90 deg
+#     off and the replan finds none in 60 s.
+#   heuristic (--set samplers.default=heuristic), seeds 0-4: plans found for all five
+#     (10-64 s); 2 of 5 succeed (seeds 1 and 4). Its pulls of the 16 cm book miss their
+#     subgoals by up to 5.4 cm or 96 deg (pulls now reach any yaw), and the replans end the
+#     book 53-94 deg off (it was 4 of 5 on 2026-12-17, with pulls of at most 60 deg).
+# The task runs the default planner seed, 0.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
 samplers:
@@ -49,4 +51,4 @@ samplers:
   settings:
     gat_cvae:
       checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient, pick_place: wide/joint_mask/pick_place}
-planner: {k_max: 10, timeout_s: 300, seed: 1}
+planner: {k_max: 10, timeout_s: 300, seed: 0}
