@@ -64,11 +64,13 @@ from scipy.spatial import cKDTree
 
 from .cloud_cache import RootCache
 from .feasibility import EXEC_JUMP, check_motion
-from .geometry import (geodesic_angle, invert, make_transform, pose_error, rotation_about, slerp_rotations,
+from .geometry import (geodesic_angle, invert, make_transform, pose_error, slerp_rotations,
                        transform_points)
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import CartesianMotion, FeasibilitySettings, MotionSegment, Transit, TransitSettings
+from .motion.keyframes import (interpolate_poses, object_frame_path, planar_about, shift_carried,  # noqa: F401
+                               steps_between)  # (re-exported: plugins and the skill template import them from here)
 from .robot import along_normal, palm_name
 from .settings import PluginSettings, settings_from_defaults
 from .trial import SUCCESS_CM, SUCCESS_DEG
@@ -155,55 +157,6 @@ class PalmSkillSettings(PluginSettings):
 
 #: The defaults every palm skill accepts (:class:`PalmSkillSettings` as a dict).
 COMMON_SETTINGS: dict[str, Any] = PalmSkillSettings().model_dump()
-
-
-# ----------------------------------------------------------------------------- SE(3) helpers
-
-
-def interpolate_poses(A: np.ndarray, B: np.ndarray, n: int) -> np.ndarray:
-    """``n + 1`` poses from ``A`` to ``B`` (both included): linear translation, slerp."""
-    n = max(1, int(n))
-    s = np.linspace(0.0, 1.0, n + 1)
-    rots = slerp_rotations(A[:3, :3], B[:3, :3], s)
-    out = np.repeat(np.eye(4)[None], n + 1, axis=0)
-    out[:, :3, :3] = rots
-    out[:, :3, 3] = (1 - s)[:, None] * A[:3, 3] + s[:, None] * B[:3, 3]
-    return out
-
-
-def steps_between(A: np.ndarray, B: np.ndarray, step: float, angle: float) -> int:
-    """Number of pieces that keep consecutive poses within ``step`` metres / ``angle`` rad."""
-    d = float(np.linalg.norm(B[:3, 3] - A[:3, 3]))
-    a = geodesic_angle(A[:3, :3], B[:3, :3])
-    return max(1, int(np.ceil(max(d / step, a / angle) - 1e-9)))
-
-
-def object_frame_path(K_a: np.ndarray, K_b: np.ndarray, center: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Object transforms between keyframes ``K_a`` and ``K_b`` (world-frame transforms of the
-    object from its start pose) interpolated about the moving ``center`` (the centroid at
-    the start): the centroid travels on a straight line and the rotation is slerped.
-    Returns ``(len(s), 4, 4)``."""
-    c = np.asarray(center, float)
-    ca, cb = K_a[:3, :3] @ c + K_a[:3, 3], K_b[:3, :3] @ c + K_b[:3, 3]
-    rots = slerp_rotations(K_a[:3, :3], K_b[:3, :3], s)
-    out = np.repeat(np.eye(4)[None], len(s), axis=0)
-    out[:, :3, :3] = rots
-    cs = (1 - s)[:, None] * ca + s[:, None] * cb
-    out[:, :3, 3] = cs - np.einsum("nij,j->ni", rots, c)
-    return out
-
-
-def planar_about(T_o: np.ndarray, center: np.ndarray) -> np.ndarray:
-    """The planar transform closest to ``T_o`` as seen from ``center``: the centroid goes
-    where ``T_o`` sends it in x and y, keeps its height, and the rotation is the yaw."""
-    T_o = np.asarray(T_o, float)
-    c = np.asarray(center, float)
-    R = T_o[:3, :3]
-    yaw = np.arctan2(R[1, 0], R[0, 0]) if np.hypot(R[0, 0], R[1, 0]) > 1e-6 else np.arctan2(-R[0, 1], R[1, 1])
-    Rz = rotation_about([0, 0, 1], yaw)
-    c_new = R @ c + T_o[:3, 3]
-    c_new[2] = c[2]
-    return make_transform(Rz, c_new - Rz @ c)
 
 
 # ---------------------------------------------------------------------- contact refinement
@@ -333,12 +286,13 @@ class PalmSkill(Skill):
         return out
 
     def plan_motion(self, params: SkillParams, cloud: CloudState, backend: Backend,
-                    object_pose: np.ndarray | None = None) -> CartesianMotion | str:
+                    object_pose: np.ndarray | None = None, carry_shift: Any = None) -> CartesianMotion | str:
         """The sparse Cartesian motion of the skill (not yet checked), or a reason string.
 
         ``object_pose`` is the object's world pose that matches ``cloud``; by default the
         cloud is taken to be the backend's current object moved by ``cloud.T_from_root``
-        (the planner's search nodes), which is right during planning.
+        (the planner's search nodes), which is right during planning. ``carry_shift``
+        moves the carried phases by a world translation (:func:`shift_carried`).
         """
         s = self.settings
         robot = backend.robot
@@ -353,6 +307,8 @@ class PalmSkill(Skill):
         keyframes = self.object_keyframes(T_o, cloud, backend)
         if isinstance(keyframes, str):
             return keyframes
+        if carry_shift is not None and np.any(carry_shift):
+            keyframes = shift_carried(keyframes, carry_shift)
         step, ang = s["check_step"], np.radians(s["check_angle_deg"])
         center = cloud.points.mean(axis=0)
         press = {a: self.press(robot, a) for a in self.arms}
@@ -405,11 +361,24 @@ class PalmSkill(Skill):
     def feasible(self, params: SkillParams, cloud: CloudState, backend: Backend,
                  object_pose: np.ndarray | None = None) -> Feasibility:
         """Two-stage FeasibleMotion (see :mod:`rpo_framework.feasibility`); the result's
-        ``motion`` is the checked :class:`CartesianMotion` with its joint solution."""
-        motion = self.plan_motion(params, cloud, backend, object_pose)
-        if isinstance(motion, str):
-            return Feasibility.failure(FailureMode.INFEASIBLE_PATH, motion, stage=1)
-        return check_motion(motion, backend, self.feasibility_settings)
+        ``motion`` is the checked :class:`CartesianMotion` with its joint solution. Each of
+        :meth:`carry_shifts` is tried in order until one is feasible; a rejection gives the
+        first one's reason (the unshifted motion's)."""
+        first = None
+        for shift in self.carry_shifts():
+            motion = self.plan_motion(params, cloud, backend, object_pose, carry_shift=shift)
+            if isinstance(motion, str):
+                return Feasibility.failure(FailureMode.INFEASIBLE_PATH, motion, stage=1)
+            feas = check_motion(motion, backend, self.feasibility_settings)
+            if feas.ok:
+                return feas
+            first = first or feas
+        return first
+
+    def carry_shifts(self) -> list[Any]:
+        """World translations of the carried phases that :meth:`feasible` tries, in order:
+        none for skills that do not lift (see :class:`LiftPalmSkill`)."""
+        return [None]
 
     # ------------------------------------------------------------------ execution
 
@@ -544,6 +513,10 @@ class LiftSkillSettings(PalmSkillSettings):
 
     lift_height: float = Field(0.05, description="m the carrying height is above the higher of start and goal")
     carry_clearance: float = Field(0.02, description="m the rotating object keeps above its start and goal supports")
+    carry_offsets: list[tuple[float, float, float]] = Field(
+        [(0.0, 0.0, 0.0), (0.0, 0.10, 0.0), (0.0, -0.10, 0.0), (0.0, 0.0, 0.08)],
+        description="m: world shifts of the carry tried in order until one is feasible (the arms' reach differs "
+                    "across the workspace; the first is the path through the start and goal)")
 
 
 class LiftPalmSkill(PalmSkill):
@@ -555,6 +528,9 @@ class LiftPalmSkill(PalmSkill):
 
     subgoal_space = "SE3"
     Settings = LiftSkillSettings
+
+    def carry_shifts(self) -> list[Any]:
+        return list(self.settings["carry_offsets"]) or [None]
 
     def object_keyframes(self, T_o, cloud, backend):
         s = self.settings

@@ -18,7 +18,7 @@ from rpo_framework.interfaces import CloudState, FailureMode, SampleContext, Ski
 from rpo_framework.registry import get_registry
 from rpo_framework.robot import along_normal
 from rpo_framework.scene import Surface
-from rpo_framework.skills_base import object_frame_path, planar_about, refine_contact
+from rpo_framework.skills_base import object_frame_path, planar_about, refine_contact, shift_carried
 from rpo_framework.task import parse_task
 
 SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
@@ -289,6 +289,60 @@ def test_interpolation_about_the_object():
     assert P[2, 2] == pytest.approx(1.0) and (P[:3, :3] @ c + P[:3, 3])[2] == pytest.approx(c[2])
     T = make_transform(_frame([0, 1, 0], [0, 0, -1]), [0.3, 0.0, 0.2])
     np.testing.assert_allclose(along_normal(T, 0.05)[:3, 3], [0.3, 0.05, 0.2])
+
+
+def test_a_shifted_carry_is_a_detour_and_the_lift_and_place_stay_as_they_were():
+    L, A = make_transform(p=[0, 0, 0.08]), make_transform(rotation_about([0, 1, 0], np.pi / 2), [0.02, 0, 0.1])
+    T_o = make_transform(A[:3, :3], [0.02, 0, 0.01])
+    keys = [("lift", np.eye(4), L, False), ("carry", L, A, True), ("place", A, T_o, False)]
+    out = shift_carried(keys, (0.0, -0.06, 0.02))
+    D = make_transform(p=[0.0, -0.06, 0.02])
+    assert [k[0] for k in out] == ["lift", "carry_out", "carry", "carry_back", "place"]
+    assert [k[3] for k in out] == [False, True, True, True, False]
+    want = [np.eye(4), L, L, D @ L, D @ L, D @ A, D @ A, A, A, T_o]  # lift and place as they were
+    for got, w in zip([K for k in out for K in k[1:3]], want):
+        np.testing.assert_allclose(got, w, atol=1e-12)
+    planar = [("manipulate", np.eye(4), T_o, False)]  # nothing carried: nothing moves
+    np.testing.assert_allclose(shift_carried(planar, (0.1, 0.1, 0.1))[0][2], T_o)
+
+
+def test_a_grasp_reorient_feasible_only_with_its_carry_shifted_executes_it(scene):
+    """Of the oracle's proposals, one that the straight carry cannot do but a shifted carry
+    can: FeasibleMotion returns the shifted motion, execution follows it and the object
+    reaches the subgoal; with no shifts to try, the rejection is the straight carry's."""
+    size, xy, yaw, rpy, _ = CASES["grasp_reorient"]
+    backend, cloud = scene(size, xy, yaw, rpy)
+    skill, straight = _skill("grasp_reorient"), _skill("grasp_reorient", carry_offsets=[(0.0, 0.0, 0.0)])
+    sampler = get_registry().create("sampler", "oracle")
+    for seed in range(6):
+        ctx = SampleContext(step=0, last=False, rng=np.random.default_rng(seed), surfaces=backend.surfaces(),
+                            backend=backend)
+        for params in sampler.sample(cloud, skill, ctx, 20):
+            alone = straight.feasible(params, cloud, backend)
+            if alone.ok:
+                continue
+            feas = skill.feasible(params, cloud, backend)
+            if feas.ok:
+                break
+        else:
+            continue
+        break
+    else:
+        pytest.fail("no proposal is feasible only with a shifted carry")
+    carry = next(sg for sg in feas.motion.segments if sg.label == "carry")
+    unshifted = straight.plan_motion(params, cloud, backend)
+    straight_carry = next(sg for sg in unshifted.segments if sg.label == "carry")
+    moved = carry.object_poses[0][:3, 3] - straight_carry.object_poses[0][:3, 3]
+    assert any(np.allclose(moved, d, atol=1e-9) for d in skill.carry_shifts()[1:])
+    for label in ("lift", "place"):  # the object leaves and meets its support as without the shift
+        np.testing.assert_allclose(next(sg for sg in feas.motion.segments if sg.label == label).object_poses,
+                                   next(sg for sg in unshifted.segments if sg.label == label).object_poses, atol=1e-9)
+    assert alone.mode == FailureMode.INFEASIBLE_PATH and alone.reason
+    start = backend.object_pose()
+    res = skill.execute(params, cloud, backend, feas)
+    assert res.ok and res.contact_kept, res.reason
+    e_cm, e_deg = pose_error(backend.object_pose(), params.T_o @ start)
+    assert e_cm < 3.0 and e_deg < 20.0
 
 
 # ----------------------------------------------------------------------- preconditions
