@@ -514,9 +514,10 @@ class LiftSkillSettings(PalmSkillSettings):
     lift_height: float = Field(0.05, description="m the carrying height is above the higher of start and goal")
     carry_clearance: float = Field(0.02, description="m the rotating object keeps above its start and goal supports")
     carry_offsets: list[tuple[float, float, float]] = Field(
-        [(0.0, 0.0, 0.0), (0.0, 0.10, 0.0), (0.0, -0.10, 0.0), (0.0, 0.0, 0.08)],
-        description="m: world shifts of the carry tried in order until one is feasible (the arms' reach differs "
-                    "across the workspace; the first is the path through the start and goal)")
+        [(0.0, 0.0, 0.0)],
+        description="m: world shifts of the carry tried in order until one is feasible, e.g. [[0, 0, 0], "
+                    "[0, 0.1, 0], [0, -0.1, 0], [0, 0, 0.08]] (more grasp-reorients feasible, fewer of them "
+                    "executed well: docs/architecture.md); the default is the straight carry only")
 
 
 class LiftPalmSkill(PalmSkill):

@@ -312,7 +312,9 @@ def test_a_grasp_reorient_feasible_only_with_its_carry_shifted_executes_it(scene
     reaches the subgoal; with no shifts to try, the rejection is the straight carry's."""
     size, xy, yaw, rpy, _ = CASES["grasp_reorient"]
     backend, cloud = scene(size, xy, yaw, rpy)
-    skill, straight = _skill("grasp_reorient"), _skill("grasp_reorient", carry_offsets=[(0.0, 0.0, 0.0)])
+    shifts = [(0.0, 0.0, 0.0), (0.0, 0.10, 0.0), (0.0, -0.10, 0.0), (0.0, 0.0, 0.08)]
+    skill, straight = _skill("grasp_reorient", carry_offsets=shifts), _skill("grasp_reorient")
+    assert straight.carry_shifts() == [(0.0, 0.0, 0.0)]  # the default: the straight carry only
     sampler = get_registry().create("sampler", "oracle")
     for seed in range(6):
         ctx = SampleContext(step=0, last=False, rng=np.random.default_rng(seed), surfaces=backend.surfaces(),
