@@ -372,7 +372,8 @@ class PalmSkill(Skill):
             feas = check_motion(motion, backend, self.feasibility_settings)
             if feas.ok:
                 return feas
-            first = first or feas
+            if first is None:
+                first = feas
         return first
 
     def carry_shifts(self) -> list[Any]:
