@@ -354,7 +354,9 @@ class PalmSkill(Skill):
                                object_pose=np.asarray(object_pose, float), cloud_points=cloud.points_ds,
                                T_o=T_o, T_pc=contacts, target_surface=params.target_surface,
                                # the palms touch the object from the press to the release
-                               info={"center": center, "touching": tuple(sg.label for sg in segments[1:-1])})
+                               info={"center": center, "touching": tuple(sg.label for sg in segments[1:-1]),
+                                     "carry_shift": [float(v) for v in carry_shift]
+                                     if carry_shift is not None and np.any(carry_shift) else None})
 
     # ------------------------------------------------------------------ FeasibleMotion
 
@@ -403,7 +405,7 @@ class PalmSkill(Skill):
         robot = backend.robot
         T_before = backend.object_pose()
         touching = set(motion.info.get("touching", ()))
-        info: dict[str, Any] = {"phases": {}, "segments": [
+        info: dict[str, Any] = {"phases": {}, "carry_shift": motion.info.get("carry_shift"), "segments": [
             {"label": sg.label, "in_contact": bool(sg.in_contact), "touching": sg.label in touching}
             for sg in motion.segments]}
 

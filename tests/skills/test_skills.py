@@ -336,6 +336,8 @@ def test_a_grasp_reorient_feasible_only_with_its_carry_shifted_executes_it(scene
     straight_carry = next(sg for sg in unshifted.segments if sg.label == "carry")
     moved = carry.object_poses[0][:3, 3] - straight_carry.object_poses[0][:3, 3]
     assert any(np.allclose(moved, d, atol=1e-9) for d in skill.carry_shifts()[1:])
+    np.testing.assert_allclose(feas.motion.info["carry_shift"], moved, atol=1e-9)  # the motion says which
+    assert unshifted.info["carry_shift"] is None
     for label in ("lift", "place"):  # the object leaves and meets its support as without the shift
         np.testing.assert_allclose(next(sg for sg in feas.motion.segments if sg.label == label).object_poses,
                                    next(sg for sg in unshifted.segments if sg.label == label).object_poses, atol=1e-9)
@@ -343,6 +345,7 @@ def test_a_grasp_reorient_feasible_only_with_its_carry_shifted_executes_it(scene
     start = backend.object_pose()
     res = skill.execute(params, cloud, backend, feas)
     assert res.ok and res.contact_kept, res.reason
+    assert res.info["carry_shift"] == feas.motion.info["carry_shift"]
     e_cm, e_deg = pose_error(backend.object_pose(), params.T_o @ start)
     assert e_cm < 3.0 and e_deg < 20.0
 
