@@ -25,7 +25,7 @@ from rpo_framework.robot import absolute_mesh_paths, kinematic_urdf, robot_confi
 from rpo_framework.scene import Bottle, Cuboid, Cylinder, MeshShape
 
 from ._common import ARM_NAMES, box_surface_geometry
-from ._vhacd import vhacd
+from ._vhacd import decompose
 
 INSTALL_HINT = "pip install 'rpo[sapien]'"
 
@@ -152,13 +152,8 @@ def _decompose(mesh) -> list[np.ndarray] | None:
 
             out = Path(do_coacd(str(src)))
         except ImportError:
-            out = tmp / "object_vhacd.obj"
-            try:
-                vhacd(src, out, tmp / "vhacd.log")
-            except Exception as exc:  # pybullet raises its own error type for VHACD failures
-                warnings.warn(f"convex decomposition failed ({exc}); using the convex hull")
-                return None
-        if not out.is_file() or out.stat().st_size == 0:
+            out = decompose(src, tmp / "object_vhacd.obj", tmp / "vhacd.log", "the object mesh")
+        if out is None or not out.is_file() or out.stat().st_size == 0:
             return None
         # One connected component per convex part (vertices not merged across parts).
         loaded = trimesh.load(str(out), force="mesh", process=False)

@@ -78,3 +78,21 @@ def vhacd(src: Path, out: Path, log: Path) -> None:
     pb = _pybullet()
     with quiet_stdout():
         pb.vhacd(str(src), str(out), str(log), resolution=100000, maxNumVerticesPerCH=64)
+
+
+def decompose(src: Path, out: Path, log: Path, what: str) -> Path | None:
+    """:func:`vhacd` of ``src`` into ``out``, or ``None`` with a warning naming ``what``
+    (the mesh) when the decomposition fails or writes no vertices: the caller then uses
+    the mesh's convex hull."""
+    import warnings
+
+    try:
+        vhacd(src, out, log)
+    except Exception as exc:  # pybullet raises its own error type for VHACD failures
+        warnings.warn(f"convex decomposition of {what} failed ({exc}); using its convex hull")
+        return None
+    # an unreadable mesh gives a file with an object name and no vertices
+    if not out.is_file() or not any(line.startswith("v ") for line in out.read_text(errors="replace").splitlines()):
+        warnings.warn(f"convex decomposition of {what} produced nothing; using its convex hull")
+        return None
+    return out

@@ -33,7 +33,6 @@ module gives pybullet's physics hooks. The worlds themselves are built in
 from __future__ import annotations
 
 import tempfile
-import warnings
 import weakref
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -68,7 +67,7 @@ from ._common import (  # noqa: F401  (constants re-exported for callers of this
 )
 from ._gui import HINT as GUI_HINT, RealTimePacer, x11_problem
 from ._pybullet_world import _LIVE_WORLDS, _World, _close_world, pb
-from ._vhacd import vhacd
+from ._vhacd import decompose
 
 #: Pixel sampling position of pybullet's TinyRenderer (see rpo_framework.perception).
 TINY_PIXEL_OFFSET = (0.0, 1.0)
@@ -219,15 +218,7 @@ class PybulletBackend(SceneBackend):
             return None
         src, out = tmp / "object.obj", tmp / "object_vhacd.obj"
         task.object.mesh.export(str(src))
-        try:
-            vhacd(src, out, tmp / "vhacd.log")
-        except Exception as exc:  # pybullet raises its own error type for VHACD failures
-            warnings.warn(f"convex decomposition of {shape.file} failed ({exc}); using its convex hull")
-            return None
-        if not out.is_file() or out.stat().st_size == 0:
-            warnings.warn(f"convex decomposition of {shape.file} produced nothing; using its convex hull")
-            return None
-        return out
+        return decompose(src, out, tmp / "vhacd.log", str(shape.file))
 
     def _init_drives(self) -> None:
         w = self._phys

@@ -387,3 +387,14 @@ def test_snapshot_restore_and_contacts(backend):
     np.testing.assert_allclose(backend.robot_configuration(), state[1], atol=1e-9)
     backend.step(0.2)  # the restored joint targets hold the arms where they were
     np.testing.assert_allclose(backend.robot_configuration(), state[1], atol=2e-3)
+
+
+def test_a_failed_convex_decomposition_warns_and_gives_none(tmp_path):
+    """Both backends decompose through ``_vhacd.decompose``: a mesh VHACD cannot read is
+    a warning naming it and ``None`` (the caller falls back to the convex hull)."""
+    from rpo_plugins.backends._vhacd import decompose
+
+    src = tmp_path / "bad.obj"
+    src.write_text("this is not a mesh\n")
+    with pytest.warns(UserWarning, match="convex decomposition of the bad mesh"):
+        assert decompose(src, tmp_path / "out.obj", tmp_path / "vhacd.log", "the bad mesh") is None
