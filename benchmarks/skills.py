@@ -22,6 +22,7 @@ IK solution" is counted as one reason).
     python benchmarks/skills.py                       # 20 cuboids x 5 poses, all skills
     python benchmarks/skills.py --executions 0 --reasons 8   # feasible shares and why the rest fail
     python benchmarks/skills.py --cuboids 5 --poses 2 --skills pull_right,grasp_reorient
+    python benchmarks/skills.py --skill-set "grasp_reorient.carry_offsets=[[0,0,0],[0,0.1,0]]"
 """
 
 from __future__ import annotations
@@ -79,6 +80,8 @@ def main(argv=None) -> int:
     ap.add_argument("--verbose", action="store_true", help="print every execution")
     ap.add_argument("--reasons", type=int, default=0, metavar="N",
                     help="print each skill's N most common rejection reasons")
+    ap.add_argument("--skill-set", dest="skill_settings", action="append", default=[], metavar="SKILL.KEY=VALUE",
+                    help="a skill setting (YAML value), e.g. --skill-set grasp_reorient.lift_height=0.1; repeatable")
     a = ap.parse_args(argv)
 
     from rpo_framework.interfaces import CloudState, SampleContext
@@ -89,7 +92,17 @@ def main(argv=None) -> int:
     skills = [s.strip() for s in a.skills.split(",") if s.strip()]
     for s in skills:
         reg.get("skill", s)  # unknown names fail here, listing the known ones
-    skill_objs = {s: reg.create("skill", s) for s in skills}
+    from rpo_framework.errors import RpoError
+    from rpo_framework.yaml_input import apply_overrides
+
+    overrides = apply_overrides({}, a.skill_settings)  # {skill: {key: value}}
+    for name, value in overrides.items():
+        if name not in skills or not isinstance(value, dict):
+            raise SystemExit(f"--skill-set {name}: expected SKILL.KEY=VALUE with SKILL one of {', '.join(skills)}")
+    try:
+        skill_objs = {s: reg.create("skill", s, **overrides.get(s, {})) for s in skills}
+    except RpoError as exc:
+        raise SystemExit(f"--skill-set: {exc}") from None
     sampler = reg.create("sampler", "oracle")
     rng = np.random.default_rng(a.seed)
     stats = {s: {"samples": 0, "feasible": 0, "exec": 0, "ok": 0, "contact": 0, "cm": [], "deg": [],
@@ -97,7 +110,8 @@ def main(argv=None) -> int:
                  "reasons": collections.Counter()} for s in skills}
     t0 = time.perf_counter()
     print(f"{a.cuboids} cuboids (sides {a.size_min:.2f}-{a.size_max:.2f} m) x {a.poses} start poses, "
-          f"{a.samples} oracle samples per skill, backend {a.backend}")
+          f"{a.samples} oracle samples per skill, backend {a.backend}"
+          + (f", skill settings {overrides}" if overrides else ""))
     for i in range(a.cuboids):
         size = rng.uniform(a.size_min, a.size_max, 3)
         for j in range(a.poses):

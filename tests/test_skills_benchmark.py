@@ -41,3 +41,17 @@ def test_reasons_add_up_to_the_rejections_of_the_table():
     listed = re.findall(r"^\s+(\d+) \(\s*[\d.]+ %\)", out[m.end():], flags=re.M)
     assert len(listed) == int(m.group(1))
     assert sum(int(n) for n in listed) == rejected  # 50 is more than the kinds of reason: all are listed
+
+
+def test_skill_settings_reach_the_skill_and_bad_ones_are_one_line():
+    """``--skill-set SKILL.KEY=VALUE`` is given to the skill (the header says so); an
+    unknown skill or setting stops the run with a message, not a traceback."""
+    args = [sys.executable, "benchmarks/skills.py", "--cuboids", "1", "--poses", "1", "--skills", "pull_right",
+            "--executions", "0"]
+    r = subprocess.run(args + ["--skill-set", "pull_right.speed=0.04"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "skill settings {'pull_right': {'speed': 0.04}}" in r.stdout
+    for bad, said in (("push_left.speed=1", "SKILL one of pull_right"), ("pull_right.nope=1", "nope: unknown setting")):
+        r = subprocess.run(args + ["--skill-set", bad], cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert r.returncode != 0 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
