@@ -330,6 +330,17 @@ def _warn_crashed(rows: list[dict], summary: dict) -> None:
         err.print(f"[yellow]warning:[/] {crashed} trials raised errors (counted as failures), e.g. {summary['crashed_example']}")
 
 
+def _eval_summary(run, to_json, as_json: bool, /, *args, **kwargs):
+    """Run an ``rpo eval`` command. With ``--json`` its progress goes to stderr, its summary is
+    printed as one JSON object on stdout, and None is returned; else the summary is returned."""
+    if not as_json:
+        return run(*args, console=out, **kwargs)
+    with _stdout_to_stderr():
+        summary = run(*args, console=err, **kwargs)
+    typer.echo(to_json(summary))
+    return None
+
+
 @eval_app.command("single-step")
 def eval_single_step(
         skill: str = typer.Option(..., help="Skill to evaluate (e.g. pull_right, push_right, grasp_reorient)."),
@@ -351,12 +362,9 @@ def eval_single_step(
 
     kwargs = dict(objects=objects, poses=poses, attempts=attempts, seed=seed, workers=workers, backend=backend,
                   out_dir=out_dir, command=command_line())
-    if as_json:
-        with _stdout_to_stderr():
-            summary = single_step_command(skill, sampler, ablation, set_ or [], console=err, **kwargs)
-        typer.echo(to_json(summary))
+    summary = _eval_summary(single_step_command, to_json, as_json, skill, sampler, ablation, set_ or [], **kwargs)
+    if summary is None:
         return
-    summary = single_step_command(skill, sampler, ablation, set_ or [], console=out, **kwargs)
     out.print(summary_table(skill, summary["samplers"], objects * poses, attempts))
     _warn_crashed(summary["samplers"], summary)
     files = summary["files"]
@@ -391,12 +399,9 @@ def eval_multistep(
                   seed=seed, budget_s=budget_s, workers=workers, backend=backend, noise=noise, noise_set=noise_set or [],
                   shapes=shapes, ranges=range_ or [], executor=executor, address=address, out_dir=out_dir,
                   command=command_line())
-    if as_json:
-        with _stdout_to_stderr():
-            summary = multistep_command(console=err, **kwargs)
-        typer.echo(to_json(summary))
+    summary = _eval_summary(multistep_command, to_json, as_json, **kwargs)
+    if summary is None:
         return
-    summary = multistep_command(console=out, **kwargs)
     for table in summary_tables(summary["rows"], budget_s):
         out.print(table)
     _warn_crashed(summary["rows"], summary)
