@@ -202,6 +202,23 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     return out
 
 
+def antipodal_angles(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """How far two palm poses (normal: their y axes, pointing out of the faces they touch)
+    are from an antipodal squeeze, in degrees: the angle between the normals and opposite
+    directions, and the largest angle between the line through the palm centres and
+    either normal (0, 0 for palms facing each other across the object on one line)."""
+    n_a, n_b = T_a[:3, 1], T_b[:3, 1]
+    line = T_a[:3, 3] - T_b[:3, 3]
+    norm = float(np.linalg.norm(line))
+
+    def angle(u: np.ndarray, v: np.ndarray) -> float:
+        c = float(np.dot(u, v) / max(np.linalg.norm(u) * np.linalg.norm(v), 1e-12))
+        return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    if norm < 1e-9:
+        return angle(n_a, -n_b), 180.0
+    return angle(n_a, -n_b), max(angle(line, n_a), angle(line, -n_b))
+
+
 # ------------------------------------------------------------------------------ the skill
 
 
@@ -521,6 +538,11 @@ class LiftSkillSettings(PalmSkillSettings):
         description="m: world shifts of the carry tried in order until one is feasible, e.g. [[0, 0, 0], "
                     "[0, 0.1, 0], [0, -0.1, 0], [0, 0, 0.08]] (more grasp-reorients feasible, fewer of them "
                     "executed well: docs/architecture.md); the default is the straight carry only")
+    antipodal_max_deg: float = Field(
+        180.0, gt=0.0, le=180.0,
+        description="deg: a two-palm squeeze is rejected when the palms' normals are further than this from "
+                    "opposite, or the line between the palm centres is further than this from either normal "
+                    "(180, the default: no check; 10 was measured in docs/architecture.md)")
 
 
 class LiftPalmSkill(PalmSkill):
@@ -535,6 +557,19 @@ class LiftPalmSkill(PalmSkill):
 
     def carry_shifts(self) -> list[Any]:
         return list(self.settings["carry_offsets"]) or [None]
+
+    def contact_poses(self, params: SkillParams, cloud: CloudState) -> dict[str, np.ndarray] | str:
+        """The refined contacts, or a reason when two palms do not squeeze antipodally
+        (see the ``antipodal_max_deg`` setting)."""
+        contacts = super().contact_poses(params, cloud)
+        limit = float(self.settings["antipodal_max_deg"])
+        if isinstance(contacts, str) or len(contacts) != 2 or limit >= 180.0:
+            return contacts
+        off = antipodal_angles(*contacts.values())
+        if max(off) > limit:
+            return (f"palms not antipodal: normals {off[0]:.0f} deg from opposite, centre line "
+                    f"{off[1]:.0f} deg off a normal (antipodal_max_deg {limit:g})")
+        return contacts
 
     def object_keyframes(self, T_o, cloud, backend):
         s = self.settings

@@ -18,7 +18,7 @@ from rpo_framework.interfaces import CloudState, FailureMode, SampleContext, Ski
 from rpo_framework.registry import get_registry
 from rpo_framework.robot import along_normal
 from rpo_framework.scene import Surface
-from rpo_framework.skills_base import object_frame_path, planar_about, refine_contact, shift_carried
+from rpo_framework.skills_base import antipodal_angles, object_frame_path, planar_about, refine_contact, shift_carried
 from rpo_framework.task import parse_task
 
 SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
@@ -170,6 +170,31 @@ def test_missing_or_bad_contacts_are_refused(scene):
     tilted = SkillParams(T_o=make_transform(rotation_about([1, 0, 0], 0.5)), T_pc={"right": _top_contact(backend)})
     f = _skill("pull_right").feasible(tilted, cloud, backend)
     assert not f.ok and f.mode == FailureMode.INFEASIBLE_PATH and "not planar" in f.reason
+
+
+def test_antipodal_angles():
+    L = make_transform(_frame([0, 1, 0], [0, 0, -1]), [0.4, 0.04, 0.15])
+    R = make_transform(_frame([0, -1, 0], [0, 0, -1]), [0.4, -0.04, 0.15])
+    assert antipodal_angles(L, R) == pytest.approx((0.0, 0.0), abs=1e-6)
+    turned = make_transform(rotation_about([0, 0, 1], np.radians(20)) @ R[:3, :3], R[:3, 3])
+    normals, line = antipodal_angles(L, turned)
+    assert normals == pytest.approx(20.0, abs=1e-6) and line == pytest.approx(20.0, abs=1e-6)
+    slid = make_transform(R[:3, :3], R[:3, 3] + [0.08 * np.tan(np.radians(30)), 0, 0])  # 30 deg off the line
+    assert antipodal_angles(L, slid) == pytest.approx((0.0, 30.0), abs=1e-6)
+
+
+def test_two_palms_that_do_not_squeeze_antipodally_are_rejected(scene):
+    backend, cloud = scene((0.06, 0.08, 0.065), (0.37, 0.0), 0.0)
+    c = cloud.points.mean(axis=0)
+    L = make_transform(_frame([0, 1, 0], [0, 0, -1]), c + [0, 0.04, 0])
+    R = make_transform(_frame([0, -1, 0], [0, 0, -1]), c - [0, 0.04, 0])
+    slid = make_transform(R[:3, :3], R[:3, 3] + [0.025, 0, 0])  # 17 deg off the line through the centres
+    params = SkillParams(T_o=make_transform(p=[0, 0, 0.0]), T_pc={"left": L, "right": slid})
+    f = _skill("pick_place", antipodal_max_deg=10).feasible(params, cloud, backend)
+    assert not f.ok and f.mode == FailureMode.INFEASIBLE_PATH and "not antipodal" in f.reason
+    assert "antipodal" not in _skill("pick_place").feasible(params, cloud, backend).reason  # off by default
+    ok = _skill("pick_place", antipodal_max_deg=10).contact_poses(SkillParams(T_o=np.eye(4), T_pc={"left": L, "right": R}), cloud)
+    assert isinstance(ok, dict) and set(ok) == {"left", "right"}
 
 
 def test_feasibility_leaves_the_world_exactly_as_it_was(scene):
