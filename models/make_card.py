@@ -33,28 +33,31 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
 (`rpo train --skill pull_left --data data/pull_right` does it; `docs/learning.md`,
 "Mirror-symmetric skills").
 
-**Status.** Every grasp-reorient model and pick-place `joint_mask` are trained on the full
-3,000 samples of their datasets (early stopping with `--patience 5`), and `push_left`
-likewise, except grasp-reorient `pointnet`, stopped for time after 36 epochs while its
-validation loss was still falling; the pull and push_right files are from the first
-training round (5–14 epochs with `--patience 3` while their validation losses were still
-falling). These are the models of the single-step ablation table (`tasks/ablations/`).
+**Status (2026-12-24).** Two rounds of data live side by side:
+- **v3** (`datasets/<skill>_v3/`, compact, in the repository; cuboid sides 5–17 cm, the
+  robot's convex-hull collision model, the oracle's full-circle palm angles, pulls to any
+  yaw, grasp-reorients about every grasp axis: rolls, pitches and the few feasible flips;
+  `datasets/README.md`). The models the multi-step planner and the shipped tasks use are
+  trained on it: `joint_mask/grasp_reorient` (10,000 samples), `joint_mask/pull_right` and
+  `joint_mask/pull_left` (6,000, the left one mirrored), with `--patience 6`.
+- **First round** (`data/<skill>`, 3,000 samples of 5–10 cm cuboids, pitch-like
+  grasp-reorients, pulls within ±45°; their manifests are `datasets/<skill>.manifest.json`):
+  every other file here, the models of the single-step ablation table
+  (`tasks/ablations/`). They are not yet retrained on v3.
 
-**`wide/`.** Grasp-reorient and pick-place `joint_mask` models trained on their 3,000
-samples plus a supplementary dataset of larger cuboids (sides 5–17 cm) in which the
-grasp-reorient oracle grasps along either side axis (`--oracle-set grasp_axis_power=0`),
-so that the data hold rolls as well as pitches. `tasks/bookshelf.yaml` names both through the
-sampler's `checkpoints` setting (`{grasp_reorient: wide/joint_mask/grasp_reorient, ...}`,
-resolved against this folder), `tasks/pull_grasp.yaml` and `tasks/pull_grasp_pull.yaml` the
-grasp-reorient one: the bookshelf's 16 cm book is outside the 3,000-sample data. The
-supplementary data's 450 samples are too few for rolls, though: where a goal needs the box
-rolled sideways (palms on its near and far faces) neither grasp-reorient model proposes such
-a grasp (0 of 100 feasible where the heuristic found one), so the shipped tasks pitch. The
-pick-place model is fine-tuned from the wide
-grasp-reorient one (`rpo train --init-from`, same architecture): trained from scratch, every
-pick-place run stalled at a contact-orientation loss of 0.09 (palm normals about 25 deg off,
-near the mean of the data's), and the fine-tuned one reaches 0.03 and val total 0.115 (from
-0.196).
+**`wide/`.** First-round grasp-reorient and pick-place `joint_mask` models trained on their
+3,000 samples plus a supplementary dataset of larger cuboids (sides 5–17 cm; 450 and 500
+samples). `tasks/bookshelf.yaml` still names `wide/joint_mask/pick_place` through the
+sampler's `checkpoints` setting (resolved against this folder) until pick-place has v3 data:
+its 16 cm book is outside the first-round pick-place data. That model is fine-tuned from
+the wide grasp-reorient one (`rpo train --init-from`, same architecture): trained from
+scratch, every pick-place run stalled at a contact-orientation loss of 0.09 (palm normals
+about 25 deg off, near the mean of the data's), and the fine-tuned one reaches 0.03 and val
+total 0.115 (from 0.196).
+
+The validation losses of v3 models are not comparable with the first round's: the v3 data
+are more varied (the grasp-reorient contacts' orientation loss stays near 0.03, palms
+about 20 deg off on average, because a face pair admits palm angles all round the circle).
 
 Validation losses are on objects held out of training (split by object, 10%); they are
 the loss terms of `rpo_framework.learning.losses` (positions: MSE in m^2, orientations:
@@ -84,13 +87,20 @@ def rows(root: Path) -> list[dict]:
 def data_name(d: dict) -> str:
     if d.get("datasets"):  # several folders
         return " + ".join(Path(x["path"]).name for x in d["datasets"])
-    return d["source_skill"]
+    return Path(d["path"]).name if d.get("path") else d["source_skill"]
+
+
+def data_folder(name: str) -> str:
+    """Where dataset ``name`` lives: the compact in-repository copy ``datasets/<name>/`` when
+    there is one, else the (not shipped) ``data/<name>/`` that ``rpo datagen`` wrote."""
+    return f"datasets/{name}" if (HERE.parent / "datasets" / name / "manifest.json").exists() else f"data/{name}"
 
 
 def manifest(name: str) -> dict:
     """The manifest of dataset ``name``: the data folder's, else the copy shipped in
     ``datasets/`` (the data folders themselves are not in the repository)."""
-    for path in (HERE.parent / "data" / name / "manifest.json", HERE.parent / "datasets" / f"{name}.manifest.json"):
+    for path in (HERE.parent / "datasets" / name / "manifest.json", HERE.parent / "data" / name / "manifest.json",
+                 HERE.parent / "datasets" / f"{name}.manifest.json"):
         if path.exists():
             return json.loads(path.read_text())
     raise SystemExit(f"no manifest for dataset {name!r}: neither data/{name}/manifest.json nor "
@@ -123,23 +133,24 @@ def main() -> None:
     seen = {}
     for r in rs:
         d = r["data"]
-        for part in d.get("datasets") or [{**d, "path": f"data/{d['source_skill']}"}]:
+        for part in d.get("datasets") or [{**d, "path": d.get("path") or f"data/{d['source_skill']}"}]:
             name = Path(part["path"]).name  # the largest version of a dataset that grew
             if name not in seen or part["samples"] > seen[name]["samples"]:
                 seen[name] = part
     for name, d in sorted(seen.items()):
-        lines.append(f"| `data/{name}` | {d['samples']} | {d['objects']} | `{d['manifest_sha256']}` |")
+        lines.append(f"| `{data_folder(name)}` | {d['samples']} | {d['objects']} | `{d['manifest_sha256']}` |")
     lines += ["", "## Reproducing\n", "Data (per skill; `datasets/<skill>.manifest.json` are their manifests):", "",
               "```"]
     for name, d in sorted(seen.items()):
         skill, extra = name, ""
-        if d.get("size_range"):  # a supplementary dataset: its manifest has what made it
-            man = manifest(name)
+        man = manifest(name)
+        if man.get("size_range"):  # its manifest has what made it
             skill = man.get("skill", name.removesuffix("_wide"))
-            lo, hi = d["size_range"]
+            lo, hi = man["size_range"]
             extra = f" --size-range {lo} {hi} --seed {man.get('seed', 0)}" + "".join(
                 f" --oracle-set {k}={v}" for k, v in (man.get("oracle_settings") or {}).items())
-        lines.append(f"rpo datagen --skill {skill} --samples {d['samples']} --out data/{name} --workers 2{extra}")
+            extra += " --compact" if man.get("compact") else ""
+        lines.append(f"rpo datagen --skill {skill} --samples {d['samples']} --out {data_folder(name)} --workers 2{extra}")
     lines += ["```", "", "Training (one command per file; it writes `models/<variant>/<skill>/`):", "",
               "```"]
     for r in rs:
@@ -152,7 +163,7 @@ def main() -> None:
             src = Path(r["init_from"]["path"]).as_posix()
             out += f" --init-from {src if src.startswith('models/') else 'models/' + src}"
         lines.append(f"OMP_NUM_THREADS=1 rpo train --skill {r['skill']} --model {model} "
-                     + " ".join(f"--data data/{x}" for x in datas)
+                     + " ".join(f"--data {data_folder(x)}" for x in datas)
                      + f"{out} --epochs {max(args.epochs, r['epochs'])} --patience {r['patience'] or args.patience}{note}")
     lines += ["```", "", "Then `python models/make_card.py` rewrites this file.", ""]
     (HERE / "README.md").write_text("\n".join(lines))

@@ -6,14 +6,17 @@
 #
 #   rpo run tasks/grasp_pull.yaml
 #
-# Samplers: the learned gat_cvae for both steps (the shipped models of models/joint_mask/).
-# Measured on this task (rpo run ... --seed S, two runs at a time):
-#   gat_cvae, seeds 0-5: 6 of 6 succeed, plans in 5 s, final errors 0.06-0.7 cm and under
-#     2 deg. Before the sampler settled its registered subgoals flat (settle_subgoals), 3
-#     of 6: the final pull, planned on a grasp-reorient result tilted by 2-5 deg, met the
-#     real top face tilted and the box spun under the palm (22-30 deg off).
-#   heuristic (--set samplers.default=heuristic), seeds 0-5: 4 of 6 succeed, plans in 2-6 s
-#     (seeds 2 and 5: the grasp-reorient executes 90-100 deg off).
+# Samplers: the learned gat_cvae for both steps (the shipped models of models/joint_mask/,
+# trained on the v3 data), at the paper's prior N(0, I). 10-seed sweep on 2026-12-24
+# (rpo run tasks/grasp_pull.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
+# tasks/grasp_pull.yaml runs them all, two at a time):
+#   gat_cvae: 9 of 10 succeed, plans in 4.4 s median (max 6.5), final errors <= 0.7 cm /
+#     3 deg. Seed 2: the grasp-reorient lost contact and the box ended 90 deg off; the
+#     replanned pull took it to the goal's position, still on the wrong face.
+#   heuristic (--set samplers.default=heuristic): 8 of 10, plans in 1.7 s median (max 5.6).
+#     Seeds 3 and 8: the grasp-reorient ended 90 deg off and the pull lost the box.
+# (Before the v3 models: gat_cvae 6 of 6 and heuristic 4 of 6 over seeds 0-5. Settling the
+# registered subgoals flat, settle_subgoals, took gat_cvae from 3 of 6 to 6 of 6 then.)
 name: grasp_pull
 backend: pybullet
 surfaces:

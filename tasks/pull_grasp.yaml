@@ -11,16 +11,14 @@
 # The goal rolls the box sideways (rpy 90, 0, 0): the palms squeeze its near and far faces
 # (as seen from the robot) and turn it about the robot's x axis.
 #
-# Sampler: the hand-written heuristic. The shipped learned grasp-reorient models were
-# trained, like the paper's, on grasps across the left and right faces (pitches) and
-# propose no roll: with gat_cvae (--set samplers.default=gat_cvae) seed 0 finds no plan in
-# 120 s (5,070 grasp samples, none feasible). Retraining on data with every grasp axis is
-# the issue "Learned samplers that beat the heuristic"; until then this task names the
-# sampler that can do it. Measured (rpo run tasks/pull_grasp.yaml --seed S, convex-hull
-# collision model, 8 start configurations in FeasibleMotion):
-#   heuristic, seeds 0-4: 5 of 5 succeed, plans in 1.5-15 s, final errors 0.06-0.11 cm.
-# From the previous version to this one, the goal went from a pitch (rpy 0, 90, 0, chosen
-# because the learned models can pitch) back to the roll it had first.
+# Sampler: the learned gat_cvae for both steps (the shipped models of models/joint_mask/,
+# trained on the v3 data: every grasp axis, pulls to any yaw), at the paper's prior N(0, I).
+# Until 2026-12-24 the learned grasp-reorient proposed no roll and this task ran the
+# heuristic. 10-seed sweep on 2026-12-24 (rpo run tasks/pull_grasp.yaml --seed S, S = 0-9;
+# python benchmarks/task_sweep.py tasks/pull_grasp.yaml runs them all, two at a time):
+#   gat_cvae: 10 of 10 succeed, plans in 4.1 s median (max 5.1), final errors <= 0.4 cm;
+#     one replan (seed 0-9 total).
+#   heuristic (--set samplers.default=heuristic): 10 of 10, plans in 2.0 s median (max 4.1).
 name: pull_grasp
 backend: pybullet
 surfaces:
@@ -31,11 +29,5 @@ object:
 goal:
   stable: {surface: table, xy: [0.37, 0.0], yaw_deg: 0, rpy_deg: [90, 0, 0]}
 skeleton: [pull_right, grasp_reorient]
-samplers:
-  default: heuristic
-  settings:
-    # used with --set samplers.default=gat_cvae
-    gat_cvae:
-      checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient}
-      latent_scale: {pull_right: 3}
+samplers: {default: gat_cvae}
 planner: {k_max: 10, timeout_s: 300, seed: 0}
