@@ -50,5 +50,5 @@ samplers:
   default: gat_cvae
   settings:
     gat_cvae:
-      checkpoints: {grasp_reorient: wide/joint_mask/grasp_reorient, pick_place: wide/joint_mask/pick_place}
+      checkpoints: {pick_place: wide/joint_mask/pick_place}
 planner: {k_max: 10, timeout_s: 300, seed: 0}
