@@ -31,18 +31,21 @@ skeleton:
 # The book is stood up in a narrower region than the default (x from 0.34 m instead of
 # 0.28 m), where both arms reach it clear of the shelf.
 #
-# Samplers: the learned gat_cvae for every step, with the grasp-reorient and pick-place
-# models of models/wide/ (trained on cuboids up to 17 cm: the 16 cm book is larger than
-# the main datasets' 5-10 cm). Measured on this task on 2026-12-20 (rpo run ... --seed S
-# --no-video, two runs at a time):
-#   gat_cvae, seeds 0-4: plans found for all five (9-78 s); 4 of 5 succeed, final errors
-#     0.2-1.7 cm. Seed 0's grasp-reorient ends 3.4 cm / 90 deg off its subgoal and the
-#     replan finds a pick-place from there in 4 s (1.2 cm); seed 4's ends 2.6 cm / 90 deg
-#     off and the replan finds none in 60 s.
-#   heuristic (--set samplers.default=heuristic), seeds 0-4: plans found for all five
-#     (10-64 s); 2 of 5 succeed (seeds 1 and 4). Its pulls of the 16 cm book miss their
-#     subgoals by up to 5.4 cm or 96 deg (pulls now reach any yaw), and the replans end the
-#     book 53-94 deg off (it was 4 of 5 on 2026-12-17, with pulls of at most 60 deg).
+# Samplers: the learned gat_cvae for every step at the paper's prior: the v3 models of
+# models/joint_mask/ (cuboids up to 17 cm) for the pulls and the grasp-reorient, and the
+# first-round pick-place model of models/wide/ (pick-place has no v3 data yet). 10-seed sweep
+# on 2026-12-24 (rpo run tasks/bookshelf.yaml --seed S, S = 0-9; python
+# benchmarks/task_sweep.py tasks/bookshelf.yaml runs them all, two at a time, in 592 s):
+#   gat_cvae: 4 of 10 succeed (seeds 2, 4, 5, 7), plans found for all ten (29 s median, max
+#     76 s), final errors <= 1.6 cm. Four of the six failures are the pick-place onto the
+#     shelf: the box dropped (seed 0), 90 deg off (3), 3.4 cm off (6, just past the 3 cm
+#     tolerance), 4.5 cm / 22 deg off (8); seeds 1 and 9 end in missed pulls or grasp-reorients
+#     that the replans do not recover.
+#   heuristic (--set samplers.default=heuristic): 4 of 10 (seeds 1, 4, 5, 8), plans in 9 s
+#     median; its pulls of the 16 cm book miss their yaw by 33-108 deg and its pick-places
+#     drop the book.
+# This is below the 9 of 10 the learned-sampler issue asks for; the pick-place model and
+# pick-place executions are what is left.
 # The task runs the default planner seed, 0.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
