@@ -56,19 +56,19 @@ def one_run(task: Path, sampler: str, seed: int, out: Path, timeout_s: float) ->
     cmd = [sys.executable, "-m", "rpo_framework.cli", "run", str(task), "--seed", str(seed), "--json", "--no-video",
            "--set", f"samplers.default={sampler}", "--out", str(out / f"{task.stem}-{sampler}-{seed}")]
     t0 = time.perf_counter()
+    row = {"task": task.stem, "sampler": sampler, "seed": seed}
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        return {"task": task.stem, "sampler": sampler, "seed": seed, "error": f"timed out after {timeout_s:.0f} s",
-                "wall_s": round(time.perf_counter() - t0, 1)}
-    row = {"task": task.stem, "sampler": sampler, "seed": seed, "wall_s": round(time.perf_counter() - t0, 1)}
+        return {**row, "error": f"timed out after {timeout_s:.0f} s", "wall_s": round(time.perf_counter() - t0, 1)}
+    wall_s = round(time.perf_counter() - t0, 1)
     try:
         report = json.loads(proc.stdout)
     except json.JSONDecodeError:
         tail = proc.stderr.strip().splitlines()[-1:] or ["no output"]
-        return {**row, "error": f"exit {proc.returncode}: {tail[0][:200]}"}
+        return {**row, "error": f"exit {proc.returncode}: {tail[0][:200]}", "wall_s": wall_s}
     (out / f"{task.stem}-{sampler}-{seed}.json").write_text(json.dumps(report, indent=2))
-    return report_row(task.stem, sampler, seed, report, row["wall_s"])
+    return report_row(task.stem, sampler, seed, report, wall_s)
 
 
 def summarise(rows: list[dict]) -> list[str]:

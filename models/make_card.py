@@ -97,14 +97,15 @@ def data_folder(name: str) -> str:
 
 
 def manifest(name: str) -> dict:
-    """The manifest of dataset ``name``: the data folder's, else the copy shipped in
-    ``datasets/`` (the data folders themselves are not in the repository)."""
+    """The manifest of dataset ``name``: the compact in-repository copy's
+    (``datasets/<name>/``), else the data folder's, else the manifest shipped alone in
+    ``datasets/`` (the first-round data folders are not in the repository)."""
     for path in (HERE.parent / "datasets" / name / "manifest.json", HERE.parent / "data" / name / "manifest.json",
                  HERE.parent / "datasets" / f"{name}.manifest.json"):
         if path.exists():
             return json.loads(path.read_text())
-    raise SystemExit(f"no manifest for dataset {name!r}: neither data/{name}/manifest.json nor "
-                     f"datasets/{name}.manifest.json exists")
+    raise SystemExit(f"no manifest for dataset {name!r}: none of datasets/{name}/manifest.json, "
+                     f"data/{name}/manifest.json, datasets/{name}.manifest.json exists")
 
 
 def main() -> None:
