@@ -41,6 +41,7 @@ from rpo_framework.geometry import (as_registration_target, centered_features, d
                                     transform_points)
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.learning import default_models_dir, default_run_dir
+from rpo_framework.robot import palms_clear
 from rpo_framework.settings import PluginSettings
 
 _ICP_INITS = ("pitch", "predicted", "mask_normal")
@@ -76,6 +77,12 @@ class CVAESettings(PluginSettings):
     fixed_subgoal_oversample: StrictInt = Field(8, ge=1, description=(
         "on a step with a fixed subgoal, decode this many times n latents and keep the n whose own subgoal is "
         "nearest it"))
+    fixed_subgoal_clear_palms: StrictBool = Field(True, description=(
+        "on a step with a fixed subgoal, turn each palm about its normal to the nearest of palm_angles in-plane "
+        "angles at which it clears the surfaces at the start and after that subgoal, and keep first the decoded "
+        "proposals whose palms all clear"))
+    palm_angles: StrictInt = Field(24, ge=1, description="in-plane palm angles (the full circle) tried for that")
+    palm_clearance: float = Field(0.005, ge=0.0, description="m, lowest palm corner above the surface for that")
     align_contacts: StrictBool = Field(
         True, description="turn each palm flat onto the face its normal line meets")
     align_max_deg: float = Field(45.0, gt=0.0, le=180.0, description="largest such turn, deg")
@@ -211,6 +218,9 @@ class _CVAESampler(Sampler):
         c = points.mean(axis=0)
         out = self._decode(model, points, c, skill, context, n)
         picks, T_pc = self._contacts(out["T_pc"], c, cloud, context.rng)
+        if context.fixed_subgoal is not None:  # keep the n proposals that suit it best
+            keep = self._suited(out, T_pc, c, cloud, context, n)
+            out, picks, T_pc = {k: v[keep] for k, v in out.items()}, picks[keep], T_pc[keep]
         surface = context.target_surface
         subgoals = self._subgoals(out, points, c, cloud, skill, context, surface)
         mask_prob = out.get("mask")
@@ -243,11 +253,8 @@ class _CVAESampler(Sampler):
                 n: int) -> dict[str, np.ndarray]:
         """``n`` proposals of the network in one forward pass, centred at ``c``: ``T_o``,
         ``T_pc`` (n, P, A, 7) and, for mask models, ``mask``. With a fixed subgoal,
-        ``fixed_subgoal_oversample`` times as many are decoded and the ``n`` whose own
-        subgoal is nearest it kept (the joint models tie contacts to the subgoal)."""
+        ``fixed_subgoal_oversample`` times as many (:meth:`_suited` keeps ``n``)."""
         import torch
-
-        from rpo_framework.learning.data import subgoal_from_centred
 
         x_bar = torch.as_tensor(centered_features(points), dtype=torch.float32)
         generator = torch.Generator().manual_seed(int(context.rng.integers(0, 2**63 - 1)))
@@ -263,10 +270,49 @@ class _CVAESampler(Sampler):
         finally:
             if threads is not None:
                 torch.set_num_threads(previous)
-        if m > n:  # keep the latents whose own subgoal is nearest the fixed one: their contacts suit it
-            out = {k: v[_nearest_subgoals(subgoal_from_centred(out["T_o"], c), np.asarray(fixed, float), c, n)]
-                   for k, v in out.items()}
         return out
+
+    def _suited(self, out: dict[str, np.ndarray], T_pc: np.ndarray, c: np.ndarray, cloud: CloudState,
+                context: SampleContext, n: int) -> np.ndarray:
+        """Indices of the ``n`` decoded proposals kept on a fixed-subgoal step: those whose
+        own subgoal is nearest the fixed one (the joint models tie contacts to the subgoal),
+        with ``fixed_subgoal_clear_palms`` first those whose palms (turned in-plane in
+        place, :meth:`_clear_palms`) clear the surfaces at the start and the goal."""
+        from rpo_framework.learning.data import subgoal_from_centred
+
+        fixed = np.asarray(context.fixed_subgoal, float)
+        order = _nearest_subgoals(subgoal_from_centred(out["T_o"], c), fixed, c, len(T_pc))
+        if self.settings["fixed_subgoal_clear_palms"]:
+            start_z = self._surface_height(context, cloud.surface or context.target_surface, None)
+            goal_z = self._surface_height(context, context.target_surface, context.surface_points.get(
+                context.target_surface))
+            if start_z is not None and goal_z is not None:
+                clear = self._clear_palms(T_pc, fixed, start_z, goal_z)
+                order = order[np.argsort(~clear[order], kind="stable")]
+        return order[:n]
+
+    def _clear_palms(self, T_pc: np.ndarray, T_fixed: np.ndarray, start_z: float, goal_z: float) -> np.ndarray:
+        """Turn each palm of ``T_pc`` (m, A, 4, 4, changed in place) about its normal by the
+        smallest of ``palm_angles`` steps at which its lowest corner stays ``palm_clearance``
+        above ``start_z`` now and ``goal_z`` after ``T_fixed`` (the heuristic's test,
+        :func:`~rpo_framework.robot.palms_clear`); returns (m,) whether every palm clears."""
+        k = int(self.settings["palm_angles"])
+        steps = np.arange(k)
+        angles = 2 * np.pi / k * np.where(steps <= k // 2, steps, steps - k)  # 0, +1, ..., -1 steps
+        angles = angles[np.argsort(np.abs(angles), kind="stable")]
+        gap = float(self.settings["palm_clearance"])
+        clear = np.ones(len(T_pc), bool)
+        for i in range(len(T_pc)):
+            for j in range(T_pc.shape[1]):
+                T = T_pc[i, j]
+                x, y, z = T[:3, 0], T[:3, 1], T[:3, 2]
+                fronts = np.cos(angles)[:, None] * z + np.sin(angles)[:, None] * x
+                ok = np.flatnonzero(palms_clear(T[:3, 3], y, fronts, T_fixed, start_z + gap, goal_z + gap))
+                if not ok.size:
+                    clear[i] = False
+                elif ok[0]:
+                    T[:3, :3] = rotation_about(y, angles[ok[0]]) @ T[:3, :3]
+        return clear
 
     def _contacts(self, T_pc_all: np.ndarray, c: np.ndarray, cloud: CloudState,
                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -310,3 +310,46 @@ def test_contacts_are_turned_flat_onto_the_nearest_face(trained_models):
         GATCVAESampler(align_contacts="yes")
     with pytest.raises(RpoError, match="align_max_deg"):
         GATCVAESampler(align_max_deg=0)
+
+
+def test_fixed_subgoal_palms_are_turned_to_clear_the_surface():
+    from rpo_framework.robot import palm_frame, palms_clear
+
+    def clears(T, T_o, gap=0.005):
+        return bool(palms_clear(T[:3, 3], T[:3, 1], T[:3, 2][None], T_o, TABLE.top_z + gap, TABLE.top_z + gap)[0])
+
+    # a palm on the +y face of a tall box, 6 cm up, its front pointing up: the wrist hangs below the table
+    high = make_transform(palm_frame(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])), [0.4, 0.03, TABLE.top_z + 0.06])
+    low = high.copy()  # 1 cm up: no in-plane angle keeps a 6.6 cm wide palm above the table
+    low[2, 3] = TABLE.top_z + 0.01
+    T_pc = np.stack([np.stack([high, high]), np.stack([high, low])])
+    stay = np.eye(4)
+    assert not clears(high, stay)
+    sampler = GATCVAESampler()
+    ok = sampler._clear_palms(T_pc, stay, TABLE.top_z, TABLE.top_z)
+    assert list(ok) == [True, False]
+    for T in (T_pc[0, 0], T_pc[0, 1], T_pc[1, 0]):
+        assert clears(T, stay)
+        np.testing.assert_allclose(T[:3, 1], high[:3, 1], atol=1e-12)  # the normal and the position are kept
+        np.testing.assert_allclose(T[:3, 3], high[:3, 3])
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
+        assert abs(T[:3, 2] @ high[:3, 2]) < 1e-6  # the smallest turn that clears: a quarter, front level
+    np.testing.assert_allclose(T_pc[1, 1], low)  # one that cannot clear is left as it was
+    # the fixed subgoal counts: a pitch that lays the palm's face down cannot be cleared by turning in-plane
+    lay = make_transform(rotation_about([1, 0, 0], np.pi / 2), [0.0, 0.0, 0.0])
+    T_pc = np.stack([np.stack([high, high])])
+    assert list(sampler._clear_palms(T_pc, lay, TABLE.top_z, TABLE.top_z)) == [False]
+    with pytest.raises(RpoError, match="palm_angles"):
+        GATCVAESampler(palm_angles=0)
+
+
+def test_fixed_subgoal_proposals_that_clear_come_first(trained_models):
+    s, cloud = observed(size=(0.06, 0.08, 0.12))
+    fixed = make_transform(rotation_about([0, 0, 1], np.pi / 2))
+    ctx = context(3, fixed_subgoal=fixed)
+    props = GATCVAESampler(checkpoints=trained_models).sample(cloud, GRASP, ctx, 8)
+    sampler = GATCVAESampler(checkpoints=trained_models)
+    flags = [bool(sampler._clear_palms(np.stack([[p.T_pc[a] for a in GRASP.arms]]), fixed, TABLE.top_z,
+                                       TABLE.top_z)[0]) for p in props]
+    assert flags == sorted(flags, reverse=True) and any(flags)
+    check_valid(props, s.points, ["left", "right"])
