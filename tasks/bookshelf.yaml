@@ -31,27 +31,24 @@ skeleton:
 # The book is stood up in a narrower region than the default (x from 0.34 m instead of
 # 0.28 m), where both arms reach it clear of the shelf.
 #
-# Samplers: the learned gat_cvae for every step at the paper's prior: the v3 models of
-# models/joint_mask/ (cuboids up to 17 cm) for the pulls and the grasp-reorient, and the
-# first-round pick-place model of models/wide/ (pick-place has no v3 data yet). 10-seed sweep
-# on 2026-12-24 (rpo run tasks/bookshelf.yaml --seed S, S = 0-9; python
-# benchmarks/task_sweep.py tasks/bookshelf.yaml runs them all, two at a time, in 592 s):
-#   gat_cvae: 4 of 10 succeed (seeds 2, 4, 5, 7), plans found for all ten (29 s median, max
-#     76 s), final errors <= 1.6 cm. Four of the six failures are the pick-place onto the
-#     shelf: the box dropped (seed 0), 90 deg off (3), 3.4 cm off (6, just past the 3 cm
-#     tolerance), 4.5 cm / 22 deg off (8); seeds 1 and 9 end in missed pulls or grasp-reorients
-#     that the replans do not recover.
+# Samplers: the learned gat_cvae for every step at the paper's prior, with the v3 models of
+# models/joint_mask/ (cuboids up to 17 cm). 10-seed sweep on 2026-12-24 (rpo run
+# tasks/bookshelf.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
+# tasks/bookshelf.yaml runs them all, two at a time):
+#   gat_cvae: 7 of 10 succeed (all but seeds 0, 4, 9), plans found for all ten (14 s median,
+#     max 31 s), final errors <= 2.3 cm / 3 deg. Seed 0: the pick-place onto the shelf
+#     dropped the book; seed 4: the book turned 88 deg in the pick-place's grasp (contact
+#     kept); seed 9: the third pull left the book 148 deg off its yaw and the replans did
+#     not recover. (With the first-round pick-place model of models/wide/ and the last
+#     step's palms as predicted: 4 of 10, four of the failures in the pick-place.)
 #   heuristic (--set samplers.default=heuristic): 4 of 10 (seeds 1, 4, 5, 8), plans in 9 s
 #     median; its pulls of the 16 cm book miss their yaw by 33-108 deg and its pick-places
 #     drop the book.
-# This is below the 9 of 10 the learned-sampler issue asks for; the pick-place model and
-# pick-place executions are what is left.
+# This is below the 9 of 10 the learned-sampler issue asks for; what is left is the
+# executions: grasps in which the book turns or drops, and pulls of the 16 cm book.
 # The task runs the default planner seed, 0.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
 samplers:
   default: gat_cvae
-  settings:
-    gat_cvae:
-      checkpoints: {pick_place: wide/joint_mask/pick_place}
 planner: {k_max: 10, timeout_s: 300, seed: 0}

@@ -53,7 +53,7 @@ def test_unknown_task_file():
 def test_shipped_task_runs_and_reports(shipped_runs, task):
     """Every shipped task plans and executes its whole skeleton at seed 0 and reports the
     outcome in its exit status. The three tasks whose 10-seed sweeps succeed for at least 9
-    seeds must succeed; the bookshelf (4 of 10 on 2026-12-24, see its comment) must only
+    seeds must succeed; the bookshelf (7 of 10 on 2026-12-24, failing at seed 0, see its comment) must only
     report what happened, with the exit status to match."""
     r, out = shipped_runs[(task, "pybullet")]  # rpo run tasks/TASK.yaml --json --out OUT
     data = json.loads(r.stdout)
