@@ -37,23 +37,25 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
 - **v3** (`datasets/<skill>_v3/`, compact, in the repository; cuboid sides 5–17 cm, the
   robot's convex-hull collision model, the oracle's full-circle palm angles, pulls to any
   yaw, grasp-reorients about every grasp axis: rolls, pitches and the few feasible flips;
-  `datasets/README.md`). The models the multi-step planner and the shipped tasks use are
-  trained on it: `joint_mask/grasp_reorient` (10,000 samples), `joint_mask/pull_right` and
-  `joint_mask/pull_left` (6,000, the left one mirrored), with `--patience 6`.
+  `datasets/README.md`). Every `joint_mask` model is trained on it with `--patience 6`:
+  grasp_reorient (10,000 samples), pull_right and push_right (6,000; the left ones mirrored),
+  pick_place (6,000, fine-tuned from the grasp-reorient model with `--init-from`). The
+  ablation variants (`indep_mask`, `joint_trans`, `pointnet`) are not yet retrained on v3:
+  their grasp-reorient runs were started on 2026-12-24 and stopped, unconverged, for time
+  (17, 16 and 1 epochs; PointNet++ takes about 10 minutes an epoch on one shared core of
+  this machine, the GAT variants under one).
 - **First round** (`data/<skill>`, 3,000 samples of 5–10 cm cuboids, pitch-like
   grasp-reorients, pulls within ±45°; their manifests are `datasets/<skill>.manifest.json`):
-  every other file here, the models of the single-step ablation table
-  (`tasks/ablations/`). They are not yet retrained on v3.
+  the rows whose data column names no `_v3` dataset, and `wide/`.
 
 **`wide/`.** First-round grasp-reorient and pick-place `joint_mask` models trained on their
 3,000 samples plus a supplementary dataset of larger cuboids (sides 5–17 cm; 450 and 500
-samples). `tasks/bookshelf.yaml` still names `wide/joint_mask/pick_place` through the
-sampler's `checkpoints` setting (resolved against this folder) until pick-place has v3 data:
-its 16 cm book is outside the first-round pick-place data. That model is fine-tuned from
-the wide grasp-reorient one (`rpo train --init-from`, same architecture): trained from
-scratch, every pick-place run stalled at a contact-orientation loss of 0.09 (palm normals
-about 25 deg off, near the mean of the data's), and the fine-tuned one reaches 0.03 and val
-total 0.115 (from 0.196).
+samples). No shipped task uses them any more (`tasks/bookshelf.yaml` named
+`wide/joint_mask/pick_place` until pick-place had v3 data); they stay for comparison. That
+pick-place model is fine-tuned from the wide grasp-reorient one (`rpo train --init-from`,
+same architecture): trained from scratch, every pick-place run stalled at a
+contact-orientation loss of 0.09 (palm normals about 25 deg off, near the mean of the
+data's), and the fine-tuned one reaches 0.03 and val total 0.115 (from 0.196).
 
 The validation losses of v3 models are not comparable with the first round's: the v3 data
 are more varied (the grasp-reorient contacts' orientation loss stays near 0.03, palms
