@@ -7,11 +7,13 @@ A call ``sample(cloud, skill, context, n)`` runs in named steps:
    its size differs from the model's);
 2. :meth:`~_CVAESampler._decode` -- ``n`` latents ``z ~ N(0, s^2 I)`` (``latent_scale``; a
    torch generator seeded from ``context.rng``) decoded in one batched forward pass; on the
-   final step (``context.fixed_subgoal``) ``fixed_subgoal_oversample`` times as many, keeping
-   the ``n`` whose own subgoal is nearest the fixed one;
+   final step (``context.fixed_subgoal``) ``fixed_subgoal_oversample`` times as many;
 3. :meth:`~_CVAESampler._contacts` -- one of the per-point contact predictions at random
    (``contact: mean`` averages them) in the world frame, each palm turned flat onto the face
-   its normal meets (``align_contacts``);
+   its normal meets (``align_contacts``); on the final step :meth:`~_CVAESampler._suited`
+   keeps ``n``: first those whose palms, turned in-plane, clear the surfaces at the start
+   and after the fixed subgoal (``fixed_subgoal_clear_palms``), then those whose own subgoal
+   is nearest it;
 4. :meth:`~_CVAESampler._subgoals` -- the fixed subgoal on the final step; for pull / push
    (SE(2)) the predicted motion projected to SE(2); for grasp-reorient / pick-place with a
    mask model the thresholded mask registered with ICP onto the target surface's cloud
