@@ -39,11 +39,12 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
   yaw, grasp-reorients about every grasp axis: rolls, pitches and the few feasible flips;
   `datasets/README.md`). Every `joint_mask` model is trained on it with `--patience 6`:
   grasp_reorient (10,000 samples), pull_right and push_right (6,000; the left ones mirrored),
-  pick_place (6,000, fine-tuned from the grasp-reorient model with `--init-from`). The
-  ablation variants (`indep_mask`, `joint_trans`, `pointnet`) are not yet retrained on v3:
-  their grasp-reorient runs were started on 2026-12-24 and stopped, unconverged, for time
-  (17, 16 and 1 epochs; PointNet++ takes about 10 minutes an epoch on one shared core of
-  this machine, the GAT variants under one).
+  pick_place (6,000, fine-tuned from the grasp-reorient model with `--init-from`). Of the
+  ablation variants, `indep_mask/grasp_reorient` (stopped by hand for time after 36 epochs,
+  its best at 35, still improving) and `joint_trans/grasp_reorient` (stopped early) are on
+  v3; `pointnet/grasp_reorient` and the three push_right variants are not yet (PointNet++
+  takes about 10 minutes an epoch on one shared core of this machine, the GAT variants
+  about 1.5).
 - **First round** (`data/<skill>`, 3,000 samples of 5–10 cm cuboids, pitch-like
   grasp-reorients, pulls within ±45°; their manifests are `datasets/<skill>.manifest.json`):
   the rows whose data column names no `_v3` dataset, and `wide/`.
