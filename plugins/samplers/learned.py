@@ -40,7 +40,7 @@ from rpo_framework.datagen.format import MASK_THRESHOLD
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import (as_registration_target, centered_features, downsample_uniform, from_pose7, icp, invert,
                                     make_transform, object_surface, project_se2, rotation_about, rotation_between,
-                                    transform_points)
+                                    transform_points, with_support_face)
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.learning import default_models_dir, default_run_dir
 from rpo_framework.robot import palms_clear
@@ -71,6 +71,9 @@ class CVAESettings(PluginSettings):
     settle_subgoals: StrictBool = Field(True, description=(
         "turn each registered subgoal so that the face it puts most nearly down lies flat on the surface"))
     settle_max_deg: float = Field(15.0, gt=0.0, le=90.0, description="largest such turn, deg")
+    support_face: StrictBool = Field(True, description=(
+        "add the face the observed object rests on (no camera sees it) to the surface model that settling and "
+        "contact alignment use"))
     torch_threads: StrictInt | None = Field(
         1, ge=1, description="intra-op threads of the forward pass (restored after); null keeps torch's setting")
     latent_scale: float | dict[str, float] = Field(1.0, description=(
@@ -83,6 +86,13 @@ class CVAESettings(PluginSettings):
         "on a step with a fixed subgoal, turn each palm about its normal to the nearest of palm_angles in-plane "
         "angles at which it clears the surfaces at the start and after that subgoal, and keep first the decoded "
         "proposals whose palms all clear"))
+    antipodal_normal_deg: float = Field(15.0, gt=0.0, le=180.0, description=(
+        "two-palm skills: keep only proposals whose palm normals (after alignment) are within this of opposite, as "
+        "every squeeze in the data is; 180 with antipodal_line_deg 180: no such filter"))
+    antipodal_line_deg: float = Field(30.0, gt=0.0, le=180.0, description=(
+        "two-palm skills: and whose line between the palm centres is within this of both normals"))
+    antipodal_oversample: StrictInt = Field(3, ge=1, description=(
+        "two-palm skills, with that filter: decode this many times n latents to keep n"))
     palm_angles: StrictInt = Field(24, ge=1, description="in-plane palm angles (the full circle) tried for that")
     palm_clearance: float = Field(0.005, ge=0.0, description="m, lowest palm corner above the surface for that")
     align_contacts: StrictBool = Field(
@@ -218,10 +228,19 @@ class _CVAESampler(Sampler):
         arms = list(card["arms"])
         points, resampled = self._points(cloud, card, context.rng)
         c = points.mean(axis=0)
-        out = self._decode(model, points, c, skill, context, n)
+        squeeze = len(arms) == 2 and self._antipodal_limits() is not None
+        factor = int(self.settings["antipodal_oversample"]) if squeeze else 1
+        if context.fixed_subgoal is not None:
+            factor *= int(self.settings["fixed_subgoal_oversample"])
+        out = self._decode(model, points, c, skill, context, n * factor)
         picks, T_pc = self._contacts(out["T_pc"], c, cloud, context.rng)
-        if context.fixed_subgoal is not None:  # keep the n proposals that suit it best
-            keep = self._suited(out, T_pc, c, cloud, context, n)
+        if factor > 1:  # keep the n proposals that suit best
+            order = np.arange(len(T_pc))
+            if context.fixed_subgoal is not None:
+                order = self._suited(out, T_pc, c, cloud, context)
+            if squeeze:
+                order = order[self._antipodal(T_pc)[order]]
+            keep = order[:n]
             out, picks, T_pc = {k: v[keep] for k, v in out.items()}, picks[keep], T_pc[keep]
         surface = context.target_surface
         subgoals = self._subgoals(out, points, c, cloud, skill, context, surface)
@@ -252,10 +271,9 @@ class _CVAESampler(Sampler):
         return points, resampled
 
     def _decode(self, model: Any, points: np.ndarray, c: np.ndarray, skill: Skill, context: SampleContext,
-                n: int) -> dict[str, np.ndarray]:
-        """``n`` proposals of the network in one forward pass, centred at ``c``: ``T_o``,
-        ``T_pc`` (n, P, A, 7) and, for mask models, ``mask``. With a fixed subgoal,
-        ``fixed_subgoal_oversample`` times as many (:meth:`_suited` keeps ``n``)."""
+                m: int) -> dict[str, np.ndarray]:
+        """``m`` proposals of the network in one forward pass, centred at ``c``: ``T_o``,
+        ``T_pc`` (m, P, A, 7) and, for mask models, ``mask``."""
         import torch
 
         x_bar = torch.as_tensor(centered_features(points), dtype=torch.float32)
@@ -263,8 +281,6 @@ class _CVAESampler(Sampler):
         threads, previous = self.settings["torch_threads"], torch.get_num_threads()
         if threads is not None:
             torch.set_num_threads(threads)
-        fixed = context.fixed_subgoal
-        m = n * max(1, int(self.settings["fixed_subgoal_oversample"])) if fixed is not None else n
         try:
             scale = self.latent_scale(skill.name)
             latents = m if scale == 1.0 else scale * torch.randn(m, model.latent_channels, generator=generator)
@@ -275,11 +291,11 @@ class _CVAESampler(Sampler):
         return out
 
     def _suited(self, out: dict[str, np.ndarray], T_pc: np.ndarray, c: np.ndarray, cloud: CloudState,
-                context: SampleContext, n: int) -> np.ndarray:
-        """Indices of the ``n`` decoded proposals kept on a fixed-subgoal step: those whose
-        own subgoal is nearest the fixed one (the joint models tie contacts to the subgoal),
-        with ``fixed_subgoal_clear_palms`` first those whose palms (turned in-plane in
-        place, :meth:`_clear_palms`) clear the surfaces at the start and the goal."""
+                context: SampleContext) -> np.ndarray:
+        """The decoded proposals of a fixed-subgoal step, best first: those whose own subgoal
+        is nearest the fixed one (the joint models tie contacts to the subgoal), with
+        ``fixed_subgoal_clear_palms`` first those whose palms (turned in-plane in place,
+        :meth:`_clear_palms`) clear the surfaces at the start and the goal."""
         from rpo_framework.learning.data import subgoal_from_centred
 
         fixed = np.asarray(context.fixed_subgoal, float)
@@ -291,7 +307,24 @@ class _CVAESampler(Sampler):
             if start_z is not None and goal_z is not None:
                 clear = self._clear_palms(T_pc, fixed, start_z, goal_z)
                 order = order[np.argsort(~clear[order], kind="stable")]
-        return order[:n]
+        return order
+
+    def _antipodal_limits(self) -> tuple[float, float] | None:
+        normal, line = float(self.settings["antipodal_normal_deg"]), float(self.settings["antipodal_line_deg"])
+        return None if normal >= 180.0 and line >= 180.0 else (normal, line)
+
+    def _antipodal(self, T_pc: np.ndarray) -> np.ndarray:
+        """(m,) whether the two palms of each proposal (``T_pc`` (m, 2, 4, 4)) squeeze
+        antipodally: normals within ``antipodal_normal_deg`` of opposite, the line between
+        the palm centres within ``antipodal_line_deg`` of both normals."""
+        normal, line = self._antipodal_limits() or (180.0, 180.0)
+        n_a, n_b = T_pc[:, 0, :3, 1], T_pc[:, 1, :3, 1]
+        d = T_pc[:, 0, :3, 3] - T_pc[:, 1, :3, 3]
+        d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        def deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+            return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", u, v), -1.0, 1.0)))
+
+        return (deg(n_a, -n_b) <= normal) & (np.maximum(deg(d, n_a), deg(d, -n_b)) <= line)
 
     def _clear_palms(self, T_pc: np.ndarray, T_fixed: np.ndarray, start_z: float, goal_z: float) -> np.ndarray:
         """Turn each palm of ``T_pc`` (m, A, 4, 4, changed in place) about its normal by the
@@ -384,7 +417,10 @@ class _CVAESampler(Sampler):
         return results
 
     def _surface(self, cloud: CloudState):
-        """The object's surface model in its root frame (cached per observed object)."""
+        """The object's surface model in its root frame (cached per observed object), with
+        the face it rests on (``support_face``)."""
+        if self.settings["support_face"]:
+            return self._surfaces.get(cloud, lambda P: with_support_face(object_surface(P)))
         return self._surfaces.get(cloud, object_surface)
 
     def _align_contacts(self, T_pc: np.ndarray, cloud: CloudState) -> np.ndarray:
@@ -405,13 +441,16 @@ class _CVAESampler(Sampler):
         line = origin[:, None, :] - t[None, :, None] * (y @ R_inv.T)[:, None, :]
         dist, idx = surf.nearest(line.reshape(-1, 3), max_distance=max_d)
         dist, idx = dist.reshape(len(flat), -1), idx.reshape(len(flat), -1)
+        # only points of a face (an edge point's normal is no face to lie flat on) whose normal is within
+        # align_max_deg of the palm's: the nearest such point along the line gives the face
+        normals = np.vstack([surf.normals, np.zeros(3)]) @ T_root[:3, :3].T  # outward, node frame; last: none
+        on_face = np.append(surf.on_face, False)
+        cos = np.einsum("lij,lj->li", normals[idx], y)
+        dist[~on_face[idx] | (cos < np.cos(np.radians(float(s["align_max_deg"]))))] = np.inf
         best = np.argmin(dist, axis=1)
         rows = np.arange(len(flat))
-        found = np.isfinite(dist[rows, best])
-        n = np.zeros_like(y)
-        n[found] = surf.normals[idx[rows, best][found]] @ T_root[:3, :3].T  # outward normals, node frame
-        cos = np.einsum("ij,ij->i", y, n)
-        ok = found & (cos >= np.cos(np.radians(float(s["align_max_deg"]))))
+        ok = np.isfinite(dist[rows, best])
+        n = normals[idx[rows, best]]
         for i in np.flatnonzero(ok):
             flat[i, :3, :3] = rotation_between(y[i], n[i]) @ flat[i, :3, :3]
         return flat.reshape(T_pc.shape)

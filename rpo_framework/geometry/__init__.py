@@ -18,6 +18,7 @@ from .pointcloud import (
     opposite_plane,
     oriented_bounding_box,
     segment_planes,
+    with_support_face,
 )
 from .registration import RegistrationResult, icp
 from .se3 import (
@@ -54,6 +55,7 @@ __all__ = [
     "estimate_normals",
     "ObjectSurface",
     "object_surface",
+    "with_support_face",
     "from_pose7",
     "geodesic_angle",
     "icp",

@@ -240,3 +240,23 @@ def object_surface(P, plane_fit_min: float = 0.85) -> ObjectSurface:
         normals[pl.indices] = pl.normal
         on_face[pl.indices] = True
     return ObjectSurface(pts, normals, planes, on_face)
+
+
+def with_support_face(surface: ObjectSurface, spacing: float = 0.004, max_deg: float = 10.0) -> ObjectSurface:
+    """``surface`` of an object observed resting on a horizontal surface, with the face it
+    rests on added when no face of it points down within ``max_deg``: cameras above never
+    see that face, yet a turn that puts it down, or a palm that lands on it after a flip,
+    needs it. The face lies in the plane of the cloud's lowest point, normal ``-z``, and
+    covers the cloud's footprint (every point dropped onto that plane, ``spacing`` apart:
+    exact for prisms, a bound for objects narrower below)."""
+    pts = surface.points
+    if len(pts) < 10 or any(pl.normal[2] < -np.cos(np.radians(max_deg)) for pl in surface.planes):
+        return surface
+    z0 = float(pts[:, 2].min())
+    dropped = np.column_stack([pts[:, :2], np.full(len(pts), z0)])
+    face = np.asarray(_o3d_cloud(dropped).voxel_down_sample(spacing).points)
+    down = np.array([0.0, 0.0, -1.0])
+    idx = np.arange(len(pts), len(pts) + len(face))
+    plane = Plane(down, z0, idx, face.mean(axis=0))  # -z . x + z0 = 0 on the plane
+    return ObjectSurface(np.vstack([pts, face]), np.vstack([surface.normals, np.tile(down, (len(face), 1))]),
+                         [*surface.planes, plane], np.concatenate([surface.on_face, np.ones(len(face), bool)]))

@@ -8,11 +8,13 @@ from rpo_framework.geometry import (
     estimate_normals,
     make_transform,
     nearest_along_ray,
+    object_surface,
     opposite_plane,
     oriented_bounding_box,
     random_rotation,
     segment_planes,
     transform_points,
+    with_support_face,
 )
 
 EXTENTS = np.array([0.08, 0.05, 0.12])
@@ -141,3 +143,23 @@ def test_nearest_along_ray(posed_box):
     hit2 = nearest_along_ray(P, origin, -direction)
     assert np.allclose(hit, hit2)
     assert nearest_along_ray(np.zeros((0, 3)), origin, direction) is None
+
+
+def test_support_face_adds_the_unseen_bottom():
+    """A box seen from above (no bottom face) resting at z = 0.1 gets its bottom: normal -z,
+    in the plane of the lowest point, covering the footprint; a cloud that has a downward
+    face already is left as it is."""
+    rng = np.random.default_rng(3)
+    P = box_cloud(rng) + [0.4, 0.0, 0.1 + EXTENTS[2] / 2]
+    seen = P[P[:, 2] > 0.1 + 1e-6]  # no point of the bottom face
+    surf = object_surface(seen)
+    assert not any(pl.normal[2] < -0.98 for pl in surf.planes)
+    full = with_support_face(surf)
+    bottom = full.planes[-1]
+    np.testing.assert_allclose(bottom.normal, [0, 0, -1])
+    face = full.points[bottom.indices]
+    assert face[:, 2] == pytest.approx(seen[:, 2].min()) and len(full.points) == len(surf.points) + len(face)
+    np.testing.assert_allclose(face[:, :2].min(0), [0.4 - EXTENTS[0] / 2, -EXTENTS[1] / 2], atol=0.004)
+    np.testing.assert_allclose(face[:, :2].max(0), [0.4 + EXTENTS[0] / 2, EXTENTS[1] / 2], atol=0.004)
+    assert np.all(full.normals[bottom.indices] == [0, 0, -1]) and full.on_face[bottom.indices].all()
+    assert with_support_face(full) is full

@@ -286,12 +286,13 @@ def test_latent_scale_and_fixed_subgoal_oversampling(trained_models):
 
 
 def test_contacts_are_turned_flat_onto_the_nearest_face(trained_models):
-    from rpo_framework.geometry import object_surface
+    from rpo_framework.geometry import object_surface, with_support_face
 
     s, cloud = observed()
-    faces = np.array([pl.normal for pl in object_surface(cloud.points).planes])
-    as_is = GATCVAESampler(checkpoints=trained_models, align_contacts=False).sample(cloud, GRASP, context(3), 20)
-    flat = GATCVAESampler(checkpoints=trained_models).sample(cloud, GRASP, context(3), 20)
+    faces = np.array([pl.normal for pl in with_support_face(object_surface(cloud.points)).planes])
+    kw = dict(checkpoints=trained_models, antipodal_normal_deg=180, antipodal_line_deg=180)  # the same draws
+    as_is = GATCVAESampler(align_contacts=False, **kw).sample(cloud, GRASP, context(3), 20)
+    flat = GATCVAESampler(**kw).sample(cloud, GRASP, context(3), 20)
     turned = 0
     for a, b in zip(as_is, flat):
         for arm in GRASP.arms:
@@ -353,3 +354,46 @@ def test_fixed_subgoal_proposals_that_clear_come_first(trained_models):
                                        TABLE.top_z)[0]) for p in props]
     assert flags == sorted(flags, reverse=True) and any(flags)
     check_valid(props, s.points, ["left", "right"])
+
+
+def test_contacts_align_only_to_faces_within_the_limit(trained_models):
+    """A palm turns onto a face within align_max_deg of its normal, not onto one further
+    off, and not onto edge points (their normals are no face's)."""
+    from rpo_framework.geometry import object_surface, with_support_face
+    from rpo_framework.robot import palm_frame
+
+    _, cloud = observed()
+    sampler = GATCVAESampler(checkpoints=trained_models)
+    top = next(pl for pl in sampler._surface(cloud).planes if pl.normal[2] > 0.99)
+    p = sampler._surface(cloud).points[top.indices].mean(axis=0)
+
+    def palm(deg):  # on the top face's centre, its normal tilted deg from +z
+        a = np.radians(deg)
+        return make_transform(palm_frame(np.array([0.0, np.sin(a), np.cos(a)]), np.array([1.0, 0.0, 0.0])), p)
+
+    np.testing.assert_allclose(sampler._align_contacts(palm(30)[None, None], cloud)[0, 0][:3, 1], top.normal,
+                               atol=1e-9)
+    np.testing.assert_allclose(sampler._align_contacts(palm(60)[None, None], cloud)[0, 0], palm(60))
+    bare = with_support_face(object_surface(cloud.points))
+    bare.on_face[:] = False  # every point off the faces: nothing to turn onto
+    sampler._surfaces._values[cloud.root_key()] = bare
+    np.testing.assert_allclose(sampler._align_contacts(palm(30)[None, None], cloud)[0, 0], palm(30))
+
+
+def test_two_palm_proposals_squeeze_antipodally(trained_models):
+    from rpo_framework.skills_base import antipodal_angles
+
+    _, cloud = observed()
+    free = GATCVAESampler(checkpoints=trained_models, antipodal_normal_deg=180, antipodal_line_deg=180)
+    raw = free.sample(cloud, GRASP, context(5), 60)
+    off = np.array([antipodal_angles(p.T_pc["left"], p.T_pc["right"]) for p in raw])
+    assert np.any((off[:, 0] > 15) | (off[:, 1] > 30))  # the network alone proposes some that do not
+    kept = GATCVAESampler(checkpoints=trained_models).sample(cloud, GRASP, context(5), 20)
+    assert 0 < len(kept) <= 20
+    for p in kept:
+        normal, line = antipodal_angles(p.T_pc["left"], p.T_pc["right"])
+        assert normal <= 15 + 1e-6 and line <= 30 + 1e-6
+    # one palm: no filter, n proposals
+    assert len(GATCVAESampler(checkpoints=trained_models).sample(cloud, PULL, context(5), 20)) == 20
+    with pytest.raises(RpoError, match="antipodal_oversample"):
+        GATCVAESampler(antipodal_oversample=0)
