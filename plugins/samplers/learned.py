@@ -7,13 +7,16 @@ A call ``sample(cloud, skill, context, n)`` runs in named steps:
    its size differs from the model's);
 2. :meth:`~_CVAESampler._decode` -- ``n`` latents ``z ~ N(0, s^2 I)`` (``latent_scale``; a
    torch generator seeded from ``context.rng``) decoded in one batched forward pass; on the
-   final step (``context.fixed_subgoal``) ``fixed_subgoal_oversample`` times as many;
+   final step (``context.fixed_subgoal``) ``fixed_subgoal_oversample`` times as many, for
+   two-palm skills ``antipodal_oversample`` times as many;
 3. :meth:`~_CVAESampler._contacts` -- one of the per-point contact predictions at random
    (``contact: mean`` averages them) in the world frame, each palm turned flat onto the face
-   its normal meets (``align_contacts``); on the final step :meth:`~_CVAESampler._suited`
-   keeps ``n``: first those whose palms, turned in-plane, clear the surfaces at the start
-   and after the fixed subgoal (``fixed_subgoal_clear_palms``), then those whose own subgoal
-   is nearest it;
+   its normal meets (``align_contacts``; the object's faces, with the unseen one it rests
+   on, ``support_face``); on the final step :meth:`~_CVAESampler._suited` orders them:
+   first those whose palms, turned in-plane, clear the surfaces at the start and after the
+   fixed subgoal (``fixed_subgoal_clear_palms``), then those whose own subgoal is nearest
+   it; two-palm proposals that do not squeeze antipodally are dropped
+   (:meth:`~_CVAESampler._antipodal`), and ``n`` at most are kept;
 4. :meth:`~_CVAESampler._subgoals` -- the fixed subgoal on the final step; for pull / push
    (SE(2)) the predicted motion projected to SE(2); for grasp-reorient / pick-place with a
    mask model the thresholded mask registered with ICP onto the target surface's cloud
@@ -234,7 +237,7 @@ class _CVAESampler(Sampler):
             factor *= int(self.settings["fixed_subgoal_oversample"])
         out = self._decode(model, points, c, skill, context, n * factor)
         picks, T_pc = self._contacts(out["T_pc"], c, cloud, context.rng)
-        if factor > 1:  # keep the n proposals that suit best
+        if factor > 1 or squeeze:  # keep the n proposals that suit best
             order = np.arange(len(T_pc))
             if context.fixed_subgoal is not None:
                 order = self._suited(out, T_pc, c, cloud, context)
@@ -321,6 +324,7 @@ class _CVAESampler(Sampler):
         n_a, n_b = T_pc[:, 0, :3, 1], T_pc[:, 1, :3, 1]
         d = T_pc[:, 0, :3, 3] - T_pc[:, 1, :3, 3]
         d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+
         def deg(u: np.ndarray, v: np.ndarray) -> np.ndarray:
             return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", u, v), -1.0, 1.0)))
 
