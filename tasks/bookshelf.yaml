@@ -35,17 +35,20 @@ skeleton:
 # models/joint_mask/ (cuboids up to 17 cm). 10-seed sweep on 2026-12-24 (rpo run
 # tasks/bookshelf.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
 # tasks/bookshelf.yaml runs them all, two at a time):
-#   gat_cvae: 7 of 10 succeed (all but seeds 0, 4, 9), plans found for all ten (14 s median,
-#     max 31 s), final errors <= 2.3 cm / 3 deg. Seed 0: the pick-place onto the shelf
-#     dropped the book; seed 4: the book turned 88 deg in the pick-place's grasp (contact
-#     kept); seed 9: the third pull left the book 148 deg off its yaw and the replans did
-#     not recover. (With the first-round pick-place model of models/wide/ and the last
+#   gat_cvae: 7 of 10 succeed (all but seeds 0, 4, 6), plans found for all ten (17 s median,
+#     max 41 s), final errors <= 1.7 cm / 2 deg, 12 replans in all (re-swept after the
+#     learned sampler gained the unseen support face, face-only palm alignment and
+#     antipodal squeezes; before them also 7 of 10, seeds 0, 4, 9 failing). Seed 0: two
+#     pulls of the 16 cm book left it 27 and 31 deg off its yaw, and the pick-place onto the
+#     shelf ended 9.9 cm / 39 deg off; seed 4: after a pull 4.5 cm off, the pick-place ended
+#     off the shelf (49 cm / 91 deg, contact kept); seed 6: the grasp-reorient set the book
+#     down 3.2 cm off and the replan found no pick-place within 60 s. (With the first-round pick-place model of models/wide/ and the last
 #     step's palms as predicted: 4 of 10, four of the failures in the pick-place.)
 #   heuristic (--set samplers.default=heuristic): 4 of 10 (seeds 1, 4, 5, 8), plans in 9 s
 #     median; its pulls of the 16 cm book miss their yaw by 33-108 deg and its pick-places
 #     drop the book.
 # This is below the 9 of 10 the learned-sampler issue asks for; what is left is the
-# executions: grasps in which the book turns or drops, and pulls of the 16 cm book.
+# executions: pulls of the 16 cm book that miss its yaw, and pick-places onto the shelf.
 # The task runs the default planner seed, 0.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]

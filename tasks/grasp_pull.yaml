@@ -10,11 +10,10 @@
 # trained on the v3 data), at the paper's prior N(0, I). 10-seed sweep on 2026-12-24
 # (rpo run tasks/grasp_pull.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
 # tasks/grasp_pull.yaml runs them all, two at a time):
-#   gat_cvae: 9 of 10 succeed, plans in 3.4 s median (max 4.3), final errors <= 0.9 cm /
-#     18 deg (re-swept after the palms of the last step were turned to clear the table;
-#     before it, 9 of 10 in 4.4 s median). Seed 2: the grasp-reorient lost contact and the
-#     box ended 90 deg off; the replanned pull took it to the goal's position, still on the
-#     wrong face.
+#   gat_cvae: 10 of 10 succeed, plans in 3.6 s median (max 5.1), final errors <= 0.5 cm /
+#     4 deg, one replan (re-swept after the learned sampler gained the unseen support face,
+#     face-only palm alignment and antipodal squeezes; before them 9 of 10: seed 2's
+#     grasp-reorient lost contact).
 #   heuristic (--set samplers.default=heuristic): 8 of 10, plans in 1.7 s median (max 5.6).
 #     Seeds 3 and 8: the grasp-reorient ended 90 deg off and the pull lost the box.
 # (Before the v3 models: gat_cvae 6 of 6 and heuristic 4 of 6 over seeds 0-5. Settling the

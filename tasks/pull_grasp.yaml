@@ -16,9 +16,9 @@
 # Until 2026-12-24 the learned grasp-reorient proposed no roll and this task ran the
 # heuristic. 10-seed sweep on 2026-12-24 (rpo run tasks/pull_grasp.yaml --seed S, S = 0-9;
 # python benchmarks/task_sweep.py tasks/pull_grasp.yaml runs them all, two at a time):
-#   gat_cvae: 10 of 10 succeed, plans in 3.3 s median (max 4.1), final errors <= 0.4 cm, no
-#     replan (re-swept after the palms of the last step were turned to clear the table; before
-#     it, 10 of 10 in 4.1 s median with one replan).
+#   gat_cvae: 10 of 10 succeed, plans in 4.3 s median (max 5.3), final errors <= 1.2 cm, no
+#     replan (re-swept after the learned sampler gained the unseen support face, face-only
+#     palm alignment and antipodal squeezes; before them, 10 of 10 in 3.3 s median).
 #   heuristic (--set samplers.default=heuristic): 10 of 10, plans in 2.0 s median (max 4.1).
 name: pull_grasp
 backend: pybullet

@@ -14,9 +14,10 @@
 # trained on the v3 data), at the paper's prior N(0, I). 10-seed sweep on 2026-12-24
 # (rpo run tasks/pull_grasp_pull.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
 # tasks/pull_grasp_pull.yaml runs them all, two at a time):
-#   gat_cvae: 10 of 10 succeed, plans in 3.9 s median (max 5.2), final errors <= 0.9 cm /
-#     5 deg, no replan (re-swept after the palms of the last step were turned to clear the
-#     table; before it, 10 of 10 in 5.5 s median with one replan).
+#   gat_cvae: 10 of 10 succeed, plans in 6.4 s median (max 7.6), final errors <= 0.8 cm /
+#     10 deg, one replan (re-swept after the learned sampler gained the unseen support face,
+#     face-only palm alignment and antipodal squeezes; before them, 10 of 10 in 3.9 s
+#     median).
 #   heuristic (--set samplers.default=heuristic): 9 of 10, plans in 5.2 s median (max 19.1).
 #     Seed 4: the grasp-reorient lost contact (7.7 cm / 91 deg off) and the replan found no
 #     way back.
