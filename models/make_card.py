@@ -39,12 +39,17 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
   yaw, grasp-reorients about every grasp axis: rolls, pitches and the few feasible flips;
   `datasets/README.md`). Every `joint_mask` model is trained on it with `--patience 6`:
   grasp_reorient (10,000 samples), pull_right and push_right (6,000; the left ones mirrored),
-  pick_place (6,000, fine-tuned from the grasp-reorient model with `--init-from`). Of the
-  ablation variants, `indep_mask/grasp_reorient` (stopped by hand for time after 36 epochs,
-  its best at 35, still improving) and `joint_trans/grasp_reorient` (stopped early) are on
-  v3; `pointnet/grasp_reorient` and the three push_right variants are not yet (PointNet++
-  takes about 10 minutes an epoch on one shared core of this machine, the GAT variants
-  about 1.5).
+  pick_place (6,000, fine-tuned from the grasp-reorient model with `--init-from`). The
+  ablation variants are on v3 too, for grasp_reorient and push_right (the two skills of the
+  paper's ablations): `indep_mask/grasp_reorient` (stopped by hand for time after 36
+  epochs, its best at 35, still improving), `joint_trans/grasp_reorient` (stopped early),
+  `indep_mask`, `joint_trans` and `pointnet` push_right (stopped by `--patience 6`) and
+  `pointnet/grasp_reorient` (stopped by hand for time after 51 epochs, its best at 51 and
+  still improving: val total 0.307 against 0.18 for the GAT joint mask, its mask loss 0.06
+  against 0.02). The ablation trainings each ran on one core of this 2-core machine
+  (`OMP_NUM_THREADS=1 taskset -c N rpo train ...`): PointNet++ about 60 s an epoch on
+  push_right and 75-100 s on grasp_reorient, the GAT variants 20-160 s (`seconds` in each
+  `history.csv`; the slow ones shared the machine with data generation or evaluation).
 - **First round** (`data/<skill>`, 3,000 samples of 5–10 cm cuboids, pitch-like
   grasp-reorients, pulls within ±45°; their manifests are `datasets/<skill>.manifest.json`):
   the rows whose data column names no `_v3` dataset, and `wide/`.
