@@ -244,16 +244,17 @@ def datagen(skill: Optional[str] = typer.Option(None, help="Skill to generate da
         raise RpoError("--samples and --shard-size must be positive")
     if resume:
         _check_resumable(out_dir)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     from .datagen.generate import check_size_range, generate
+    from .progress import progress
 
     size_range = check_size_range(size_range)
     from .yaml_input import apply_overrides
 
     oracle_settings = apply_overrides({}, oracle_set or [])  # KEY=VALUE, YAML values
     workers = workers or os.cpu_count() or 1
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+    with progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                   TimeElapsedColumn(), console=out) as prog:
         bar = prog.add_task(f"{skill}: kept", total=samples, info="")
 

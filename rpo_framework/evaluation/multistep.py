@@ -219,15 +219,16 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
         if console is None:
             records_sorted = run_multistep(jobs, workers=workers, executor=executor, address=address, on_trial=on_trial)
         else:
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
+            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+            from ..progress import progress
 
             console.print(f"{len(jobs)} trials: {', '.join(shp)} × {', '.join(sks)} × {', '.join(s.label for s in specs)}, "
                           f"seeds {seed}–{seed + trials - 1}, budget {budget_s:g} s"
                           f"{', depth noise' if ns else ''}, {workers} workers ({executor}); results in {out}/")
             for s in skipped:
                 console.print(f"[yellow]skipped[/] {s['shape']} {s['skeleton']}: {s['reason']}")
-            with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+            with progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                           TextColumn("{task.fields[info]} (success/plan/n)"), TimeElapsedColumn(), TimeRemainingColumn(),
                           console=console) as prog:
                 bar = prog.add_task("trials", total=len(jobs), info="")

@@ -534,10 +534,12 @@ def single_step_command(skill: str, samplers: Iterable[str] | None = None, ablat
         records = run_single_step(skill, specs, objects=objects, poses=poses, attempts=attempts, seed=seed,
                                   workers=workers, backend=backend)
     else:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        from ..progress import progress
 
         wins: dict[str, list[int]] = {s.label: [0, 0] for s in specs}
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        with progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
                       console=console) as prog:
             bar = prog.add_task(f"{skill}: trials", total=objects * poses * len(specs), info="")

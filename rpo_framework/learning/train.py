@@ -327,13 +327,15 @@ class _ProgressBar:
 
     def __enter__(self) -> "_ProgressBar":
         if self.enabled:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+            from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
-            self.progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                     TimeElapsedColumn(), TextColumn("{task.fields[info]}"), transient=False)
+            from ..progress import progress
+
+            self.progress = progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                     TimeElapsedColumn(), TextColumn("{task.fields[info]}"), transient=False, every_s=0)
             self.progress.__enter__()
             self.epoch_task = self.progress.add_task(self.title, total=self.epochs, info="")
-            self.batch_task = self.progress.add_task("  batches", total=self.batches, info="")
+            self.batch_task = self.progress.add_task("  batches", total=self.batches, info="", log=False)
         return self
 
     def __exit__(self, *exc) -> None:
