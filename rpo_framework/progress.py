@@ -59,7 +59,8 @@ class LineProgress:
             t["description"] = description
         t["fields"].update(fields)
         done = t["total"] is not None and t["completed"] >= t["total"]
-        if t["log"] and (done or time.monotonic() - t["last"] >= self.every_s):
+        first_done = done and (t["printed"] is None or t["printed"][0] < t["total"])  # completion prints once
+        if t["log"] and (first_done or time.monotonic() - t["last"] >= self.every_s):
             self._print(task_id)
 
     def reset(self, task_id: int, *, total: float | None = None, description: str | None = None, **fields: Any) -> None:

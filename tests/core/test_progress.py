@@ -46,3 +46,16 @@ def test_a_completed_task_prints_once_and_unlogged_tasks_stay_silent():
     assert [ln.split(" · ")[0] for ln in lines] == ["joint_mask grasp_reorient: 1/2 (50 %) val 0.50",
                                                     "joint_mask grasp_reorient: 2/2 (100 %) val 0.25"]
     assert "left" not in lines[1] and "batches" not in buf.getvalue()
+
+
+def test_updates_after_completion_do_not_repeat_the_final_line():
+    con, buf = _log_console()
+    with progress(console=con, every_s=3600) as prog:
+        bar = prog.add_task("grasp_reorient: kept", total=3, info="")
+        prog.update(bar, completed=3, info="attempts 10")
+        for k in (11, 12, 13):  # datagen keeps reporting while its last shards end
+            prog.update(bar, completed=3, info=f"attempts {k}")
+    lines = buf.getvalue().splitlines()
+    # the completion line, then the last state once at exit
+    assert [ln.split(" · ")[0] for ln in lines] == ["grasp_reorient: kept: 3/3 (100 %) attempts 10",
+                                                    "grasp_reorient: kept: 3/3 (100 %) attempts 13"]
