@@ -143,7 +143,7 @@ class PalmSkillSettings(PluginSettings):
     refine_max_offset: float = Field(0.01, description="m: no cloud point this close to the searched line, "
                                                        "no refinement")
     refine_surface_radius: float = Field(0.01, description="m: the depth is the median of the cloud points this "
-                                                           "near (0: the point's own)")
+                                                           "near the normal line (0: the found point's own)")
 
     # ---- measuring the execution
     monitor_dt: float = Field(0.25, description="s between contact checks while manipulating")
@@ -175,11 +175,17 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     point comes within ``max_offset`` of the searched line the contact is left as it is
     (there is no surface along the normal to refine onto).
 
-    With ``surface_radius`` > 0 the depth along the normal is the median over the cloud
-    points within that distance of the found one, not the found point's own: with depth
+    With ``surface_radius`` > 0 the depth along the normal is the median depth of the cloud
+    points within that distance of the line (a cylinder about it, within ``surface_radius``
+    in depth of the found point, then of that median), not the found point's own: with depth
     noise the point nearest the line is off the surface by the noise (a few millimetres,
-    towards the camera as often as away), which a grasp's press cannot make up; on a
-    noise-free face every neighbour has the found point's depth and nothing changes.
+    towards the camera as often as away), which the press cannot make up: in pybullet a
+    grasp that squeezes 1 mm deeper than planned already drags the object centimetres off its
+    goal, and one that squeezes 1 mm less holds it only by the compliance. The cylinder,
+    unlike a ball about the found point, does not lean towards that point's depth (on a face
+    with 3 mm noise, 0.8 mm standard deviation against 1.1 mm). On a noise-free face every
+    point of the cylinder has the found point's depth and nothing changes; within about
+    5 mm of an edge the points of the next face pull the median in.
 
     Same rule as :func:`rpo_framework.geometry.nearest_along_ray`, with the KD-tree cached
     per observed object."""
@@ -196,10 +202,33 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     if dist[best] <= max_offset:
         out[:3, 3] = P[idx[best]]
         if surface_radius > 0:
-            near = tree.query_ball_point(tree.data[idx[best]], surface_radius)
-            t = (P[near] - P[idx[best]]) @ direction
-            out[:3, 3] += float(np.median(t)) * direction
+            out[:3, 3] += surface_depth(tree, P[idx[best]], origin, direction, T_inv,
+                                        surface_radius, max_offset) * direction
     return out
+
+
+def surface_depth(tree: cKDTree, found: np.ndarray, origin: np.ndarray, direction: np.ndarray, T_inv: np.ndarray,
+                  radius: float, max_offset: float) -> float:
+    """Depth (m, along ``direction``, from the ``found`` cloud point) of the surface the line
+    ``origin + s * direction`` meets: the median over the cloud points within ``radius`` of
+    the line and of the found point's depth (then of the median's) (:func:`refine_contact`).
+    ``tree`` holds the cloud's root points, ``T_inv`` maps world to root."""
+    R_inv = T_inv[:3, :3]
+    d = R_inv @ direction
+    o = R_inv @ origin + T_inv[:3, 3]
+    f = R_inv @ found + T_inv[:3, 3]
+    near = np.asarray(tree.query_ball_point(f, 2.0 * radius + max_offset), int)
+    rel = tree.data[near] - o
+    depth = rel @ d
+    lateral = np.linalg.norm(rel - np.outer(depth, d), axis=1)
+    depth = depth[lateral <= radius]
+    centre = float((f - o) @ d)
+    for _ in range(2):
+        sel = depth[np.abs(depth - centre) <= radius]
+        if not len(sel):
+            return 0.0
+        centre = float(np.median(sel))
+    return centre - float((f - o) @ d)
 
 
 def antipodal_angles(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:

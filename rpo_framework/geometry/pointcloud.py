@@ -220,16 +220,45 @@ class ObjectSurface:
         return self._tree.query(np.asarray(query, float).reshape(-1, 3), distance_upper_bound=max_distance)
 
 
+def plane_noise(P, planes: list[Plane]) -> float:
+    """RMS distance (m) of the planes' inliers in ``P`` to their planes: about 0.1 mm on a
+    noise-free scan, about 2 mm under the task schema's default depth noise."""
+    res = [P[pl.indices] @ pl.normal + pl.offset for pl in planes]
+    res = np.concatenate(res) if res else np.zeros(0)
+    return float(np.sqrt(np.mean(res ** 2))) if len(res) else 0.0
+
+
+def plane_fit(P, planes: list[Plane], distance: float = 0.005) -> float:
+    """Share of the points of ``P`` the ``planes`` explain.
+
+    On a clean cloud that is the planes' inliers (:func:`segment_planes`: within
+    ``distance`` and a normal within 30 degrees). On a noisy one (inliers scattered with an
+    RMS over a third of ``distance``, :func:`plane_noise`) the per-point normals are noise
+    and the inlier band is too narrow, so a point counts when it lies within three times that
+    RMS of a plane, whatever its normal: a cuboid scanned with depth noise is still a cuboid
+    (its planes are found within 1-3 degrees and a millimetre), not a cloud to replace by
+    its bounding box, which the noise inflates by 1-4 cm."""
+    P = _as_cloud(P)
+    if not len(P) or not planes:
+        return 0.0
+    rms = plane_noise(P, planes)
+    if 3.0 * rms <= distance:
+        return sum(len(p.indices) for p in planes) / len(P)
+    d = np.min(np.abs(P @ np.array([pl.normal for pl in planes]).T + np.array([pl.offset for pl in planes])), axis=1)
+    return float(np.mean(d <= 3.0 * rms))
+
+
 def object_surface(P, plane_fit_min: float = 0.85) -> ObjectSurface:
     """Normals and faces of an object cloud ``P`` (N, 3): Open3D normals, planes segmented on
     them (:func:`segment_planes`), each face's points given the face's normal (more accurate
     than per-point estimates near edges). A cloud that planes explain less than
-    ``plane_fit_min`` of, or with fewer than four planes (a cylinder, a bottle), is replaced by
-    points on its oriented bounding box, as the paper's baseline does."""
+    ``plane_fit_min`` of (:func:`plane_fit`, which allows for depth noise), or with fewer than
+    four planes (a cylinder, a bottle), is replaced by points on its oriented bounding box,
+    as the paper's baseline does."""
     pts = _as_cloud(P)
     normals = estimate_normals(pts)
     planes = segment_planes(pts, normals)
-    explained = sum(len(p.indices) for p in planes) / max(len(pts), 1)
+    explained = plane_fit(pts, planes)
     if explained < plane_fit_min or len(planes) < 4:
         T_box, ext = oriented_bounding_box(pts)
         pts = box_surface_points(T_box, ext, spacing=0.004)

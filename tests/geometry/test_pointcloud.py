@@ -163,3 +163,34 @@ def test_support_face_adds_the_unseen_bottom():
     np.testing.assert_allclose(face[:, :2].max(0), [0.4 + EXTENTS[0] / 2, EXTENTS[1] / 2], atol=0.004)
     assert np.all(full.normals[bottom.indices] == [0, 0, -1]) and full.on_face[bottom.indices].all()
     assert with_support_face(full) is full
+
+
+def test_object_surface_keeps_the_planes_of_a_noisy_box(posed_box):
+    """Depth noise of a few millimetres (the task schema's default model gives about 2 mm
+    RMS) makes the per-point normals unreliable, so fewer points pass the planes' inlier
+    test; the box is still explained by its planes (found within a few degrees and a
+    millimetre) and kept, not replaced by a bounding box the noise inflates. A clean cloud
+    is judged exactly as before: by the inliers alone."""
+    from rpo_framework.geometry.pointcloud import plane_fit, plane_noise
+
+    T, P = posed_box
+    rng = np.random.default_rng(5)
+    noisy = P + rng.normal(0.0, 0.0025, P.shape)
+    normals = estimate_normals(noisy)
+    planes = segment_planes(noisy, normals)
+    inliers = sum(len(pl.indices) for pl in planes) / len(noisy)
+    assert plane_noise(noisy, planes) > 0.0017 and inliers < 0.85  # the inlier test alone rejects it
+    assert plane_fit(noisy, planes) > 0.95
+    surf = object_surface(noisy)
+    assert len(surf.points) == len(noisy) and np.array_equal(surf.points, noisy)  # the cloud, not an OBB
+    axes = T[:3, :3].T
+    for pl in surf.planes:  # each plane within 3 degrees of a face of the true box
+        assert np.max(np.abs(axes @ pl.normal)) > np.cos(np.radians(3.0))
+
+    clean_planes = segment_planes(P, estimate_normals(P))
+    assert plane_noise(P, clean_planes) < 0.001  # far below a third of the 5 mm band
+    assert plane_fit(P, clean_planes) == sum(len(pl.indices) for pl in clean_planes) / len(P)
+    # a cloud that is not a box: noisy points of a sphere are explained by no six planes
+    S = rng.normal(size=(1500, 3))
+    S = 0.05 * S / np.linalg.norm(S, axis=1, keepdims=True) + rng.normal(0.0, 0.0025, (1500, 3))
+    assert not np.array_equal(object_surface(S).points, S)

@@ -300,6 +300,23 @@ def test_contact_refinement_takes_the_surface_depth_of_a_noisy_cloud():
     assert np.mean(errors[0.01]) < 0.001 < np.mean(errors[0.0])
 
 
+def test_contact_refinement_depth_is_unbiased_on_a_noisy_face():
+    """The median depth of a noisy face is taken over a cylinder about the normal line, not a
+    ball about the found point (which leans to that point's depth): unbiased, and well under
+    the noise; a noise-free face gives the face's own depth."""
+    T_box = make_transform(p=[0.4, 0.0, 0.125])
+    clean = box_surface_points(T_box, np.array([0.06, 0.06, 0.05]), 0.004)
+    T = make_transform(_frame([0, 0, 1], [1, 0, 0]), [0.401, 0.0005, 0.165])
+    assert refine_contact(T, _cloud(clean), surface_radius=0.01)[2, 3] == pytest.approx(0.15)
+    rng = np.random.default_rng(1)
+    depth = []
+    for k in range(60):
+        noisy = clean + rng.normal(0.0, 0.003, clean.shape)
+        cloud = CloudState(points=noisy, points_ds=noisy[:100], T_from_root=np.eye(4), root_id=400 + k, surface="table")
+        depth.append(refine_contact(T, cloud, surface_radius=0.01)[2, 3] - 0.15)
+    assert abs(np.mean(depth)) < 0.0004 and np.std(depth) < 0.001
+
+
 def test_interpolation_about_the_object():
     c = np.array([0.4, 0.1, 0.13])
     T_o = make_transform(rotation_about([0, 0, 1], 0.8), [0.05, -0.02, 0.0]) @ make_transform(p=-c) @ \
