@@ -39,7 +39,7 @@ def seed_range(text: str) -> list[int]:
 def report_row(task: str, sampler: str, seed: int, report: dict, wall_s: float | None = None) -> dict:
     return {"task": task, "sampler": sampler, "seed": seed, "wall_s": wall_s, "plan_found": report["plan_found"],
             "success": report["success"], "planning_time_s": report["planning_time_s"], "samples": report["samples"],
-            "replans": len(report["replans"] or []), "pose_error_cm": report["pose_error_cm"],
+            "replans": sum(not r.get("lost") for r in report["replans"] or []), "pose_error_cm": report["pose_error_cm"],
             "pose_error_deg": report["pose_error_deg"]}
 
 

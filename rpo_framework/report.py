@@ -48,6 +48,10 @@ def print_report(report: RunReport, console: Console, executed: bool, out_dir: P
             console.print(f"  executed step {o.step + 1} {o.skill}: {'ok' if r.ok else 'FAILED'} — error to subgoal "
                           f"{r.error_cm:.2f} cm / {r.error_deg:.1f}°, contact kept {r.contact_kept} {r.reason}")
         for r in report.replans:
+            if r.get("lost"):
+                console.print(f"  stopped before step {r['before_step'] + 1}: the cameras see {r['seen_points']} points "
+                              "of the object (it is off its surface or out of view), nothing to plan from")
+                continue
             console.print(f"  replanned before step {r['before_step'] + 1}: the object was {r['offset_cm']:.1f} cm / "
                           f"{r['offset_deg']:.1f}° off the plan; {'new plan' if r['found'] else 'no plan'} in "
                           f"{r['planning_time_s']:.1f} s ({r['samples']} samples)")

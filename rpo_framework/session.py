@@ -141,7 +141,9 @@ class Session:
         plan is found within ``replan_timeout_s`` the old one goes on. A step that misses
         its subgoal (``ExecutionResult.ok`` false) ends the execution, unless replanning is on
         and allowed again: the next step then plans anew from where the object is, and
-        the execution ends only when that finds no plan. With a ``recorder``
+        the execution ends only when that finds no plan. When a re-observation sees fewer
+        than :data:`MIN_SEEN_POINTS` points of the object (it fell off, or out of view) the
+        execution stops, recorded in ``replans`` as ``{"lost": True, ...}``. With a ``recorder``
         (:class:`~rpo_framework.recording.ExecutionRecorder`) every step's skill runs on
         the recorder's backend, which logs its trajectories (and films them)."""
         outcomes: list[StepOutcome] = []
@@ -155,6 +157,10 @@ class Session:
             if k > 0 and ex.replan and replans < ex.max_replans:
                 planned = step.cloud_before
                 obs, now = self.observe_root(surface=planned.surface, root_id=replans + 1)
+                if len(now.points) < MIN_SEEN_POINTS:  # off the table or out of view: nothing to plan from
+                    self.replans.append({"before_step": k, "lost": True, "seen_points": int(len(now.points)),
+                                         "found": False})
+                    break
                 T_corr, cm, deg = cloud_offset(planned.points, now.points)
                 if cm > ex.replan_cm or deg > ex.replan_deg:
                     replans += 1
@@ -214,6 +220,11 @@ def show_step(backend: Backend, step: Any) -> None:
 
     draw(points=[(thin(step.cloud_before.points), CLOUD_BEFORE_RGB), (thin(step.cloud_after.points), CLOUD_AFTER_RGB)],
          frames=list(step.params.T_pc.values()))
+
+
+#: Fewer object points than this in a re-observation during execution: the object is out of
+#: the cameras' view (fallen off its surface, say), and the execution stops there.
+MIN_SEEN_POINTS = 20
 
 
 def cloud_offset(planned: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, float, float]:

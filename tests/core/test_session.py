@@ -86,3 +86,15 @@ def test_without_replanning_a_missed_step_ends_the_execution(monkeypatch, execut
     sess, plan, calls = _session(monkeypatch, [[ok], [missed], [ok]], replan_found=True, **execution)
     out = sess.execute(plan)
     assert [o.step for o in out] == [0, 1] and calls == []
+
+
+def test_an_object_out_of_view_stops_the_execution(monkeypatch):
+    """A step drops the object off the table: the next look sees none of it. The execution
+    stops there with the reason recorded, rather than registering an empty cloud."""
+    sess, plan, calls = _session(monkeypatch, [[missed], [ok], [ok]], replan_found=True)
+    empty = CloudState(points=np.zeros((0, 3)), points_ds=np.zeros((0, 3)), T_from_root=np.eye(4), root_id=1,
+                       surface="table")
+    monkeypatch.setattr(sess, "observe_root", lambda surface=None, root_id=0: (SimpleNamespace(surface_points={}), empty))
+    out = sess.execute(plan)
+    assert [o.step for o in out] == [0] and calls == []
+    assert sess.replans == [{"before_step": 1, "lost": True, "seen_points": 0, "found": False}]
