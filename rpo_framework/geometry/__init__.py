@@ -17,6 +17,8 @@ from .pointcloud import (
     object_surface,
     opposite_plane,
     oriented_bounding_box,
+    plane_fit,
+    plane_noise,
     segment_planes,
     with_support_face,
 )
@@ -55,6 +57,8 @@ __all__ = [
     "estimate_normals",
     "ObjectSurface",
     "object_surface",
+    "plane_fit",
+    "plane_noise",
     "with_support_face",
     "from_pose7",
     "geodesic_angle",

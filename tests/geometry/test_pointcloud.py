@@ -171,7 +171,7 @@ def test_object_surface_keeps_the_planes_of_a_noisy_box(posed_box):
     test; the box is still explained by its planes (found within a few degrees and a
     millimetre) and kept, not replaced by a bounding box the noise inflates. A clean cloud
     is judged exactly as before: by the inliers alone."""
-    from rpo_framework.geometry.pointcloud import plane_fit, plane_noise
+    from rpo_framework.geometry import plane_fit, plane_noise
 
     T, P = posed_box
     rng = np.random.default_rng(5)
