@@ -64,7 +64,7 @@ from scipy.spatial import cKDTree
 
 from .cloud_cache import RootCache
 from .feasibility import EXEC_JUMP, check_motion
-from .geometry import (geodesic_angle, invert, make_transform, pose_error, slerp_rotations,
+from .geometry import (Plane, cloud_faces, geodesic_angle, invert, make_transform, pose_error, slerp_rotations,
                        transform_points)
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
@@ -89,6 +89,7 @@ __all__ = [
     "palm_name",
     "planar_about",
     "refine_contact",
+    "refine_onto_face",
     "steps_between",
 ]
 
@@ -144,6 +145,10 @@ class PalmSkillSettings(PluginSettings):
                                                        "no refinement")
     refine_surface_radius: float = Field(0.01, description="m: the depth is the median of the cloud points this "
                                                            "near the normal line (0: the found point's own)")
+    refine_on_faces: bool = Field(True, description="refine onto the planar face the palm faces where the cloud "
+                                                    "has planar faces (refine_onto_face), else onto the nearest point")
+    refine_face_deg: float = Field(25.0, gt=0.0, lt=90.0, description="deg: a face qualifies when its normal is "
+                                                                      "this close to the palm's")
 
     # ---- measuring the execution
     monitor_dt: float = Field(0.25, description="s between contact checks while manipulating")
@@ -165,6 +170,58 @@ COMMON_SETTINGS: dict[str, Any] = PalmSkillSettings().model_dump()
 #: KD-trees of dense clouds, kept per observed object (in its root frame) so that refining
 #: contacts on a moved node cloud does not rebuild the tree.
 _TREES: RootCache[cKDTree] = RootCache(8)
+
+
+#: The planar faces of dense clouds (:func:`~rpo_framework.geometry.cloud_faces`, root frame),
+#: kept per observed object like the trees.
+_FACES: RootCache[list[Plane]] = RootCache(8)
+
+
+def refine_onto_face(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, max_offset: float = 0.01,
+                     surface_radius: float = 0.01, max_deg: float = 25.0) -> np.ndarray | None:
+    """Contact refinement onto a face of the cloud: the contact moves along the palm normal
+    onto the planar face (:func:`~rpo_framework.geometry.cloud_faces`) that the palm faces
+    (outward normal within ``max_deg`` of the palm's) and whose points the normal line meets
+    (one within ``max_offset`` of where it crosses the plane, the crossing within
+    ``max_dist`` of ``T_pc``), the nearest such crossing if several; orientation unchanged.
+    Its depth is the median depth of that face's points within ``surface_radius`` of the
+    line (the plane's own where fewer than three are). ``None`` when no face qualifies
+    (objects that planes do not explain, contacts off every face): then
+    :func:`refine_contact` applies.
+
+    With depth noise this matters. The cloud point nearest the normal line can then be a
+    noisy point of the next face: a palm meant for a side face 6 mm below the top edge
+    snapped onto the top face's points 3 cm inside the side, and only the face's own
+    points give its depth without the next face's."""
+    faces = _FACES.get(cloud, cloud_faces)
+    if not faces:
+        return None
+    T_inv = invert(cloud.T_from_root)
+    R_inv = T_inv[:3, :3]
+    o = R_inv @ T_pc[:3, 3] + T_inv[:3, 3]
+    d = -(R_inv @ T_pc[:3, 1])  # into the object, root frame
+    P = _TREES.get(cloud, cKDTree).data  # the root points
+    best = None
+    for pl in faces:
+        facing = -float(pl.normal @ d)  # cos of the angle between the face's and the palm's normals
+        if facing < np.cos(np.radians(max_deg)):
+            continue
+        s = -(float(pl.normal @ o) + pl.offset) / -facing
+        if abs(s) > max_dist:
+            continue
+        pts = P[pl.indices]
+        rel = pts - o
+        depth = rel @ d
+        lateral = np.linalg.norm(rel - np.outer(depth, d), axis=1)
+        if lateral.min() > max_offset or (best is not None and abs(s) >= abs(best[0])):
+            continue
+        near = depth[lateral <= surface_radius]
+        best = (s, float(np.median(near)) if len(near) >= 3 else s)
+    if best is None:
+        return None
+    out = np.array(T_pc, float)
+    out[:3, 3] = T_pc[:3, 3] - best[1] * T_pc[:3, 1]
+    return out
 
 
 def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, step: float = 0.001,
@@ -325,9 +382,15 @@ class PalmSkill(Skill):
             if T.shape != (4, 4) or not np.all(np.isfinite(T)):
                 return f"contact pose of {arm} is not a finite 4x4 transform"
             if self.settings["refine_contacts"]:
-                T = refine_contact(T, cloud, self.settings["refine_max_dist"],
-                                   max_offset=self.settings["refine_max_offset"],
-                                   surface_radius=self.settings["refine_surface_radius"])
+                face = None
+                if self.settings["refine_on_faces"]:
+                    face = refine_onto_face(T, cloud, self.settings["refine_max_dist"],
+                                            max_offset=self.settings["refine_max_offset"],
+                                            surface_radius=self.settings["refine_surface_radius"],
+                                            max_deg=self.settings["refine_face_deg"])
+                T = face if face is not None else refine_contact(
+                    T, cloud, self.settings["refine_max_dist"], max_offset=self.settings["refine_max_offset"],
+                    surface_radius=self.settings["refine_surface_radius"])
             out[arm] = T
         return out
 

@@ -248,6 +248,19 @@ def plane_fit(P, planes: list[Plane], distance: float = 0.005) -> float:
     return float(np.mean(d <= 3.0 * rms))
 
 
+def _planes_explain(P, planes: list[Plane], plane_fit_min: float) -> bool:
+    return len(planes) >= 4 and plane_fit(P, planes) >= plane_fit_min
+
+
+def cloud_faces(P, plane_fit_min: float = 0.85) -> list[Plane]:
+    """The planar faces of an object cloud ``P`` (N, 3), inliers indexing ``P``, when planes
+    explain it as :func:`object_surface` asks (at least four, :func:`plane_fit` at least
+    ``plane_fit_min``); an empty list for clouds they do not (cylinders, bottles)."""
+    pts = _as_cloud(P)
+    planes = segment_planes(pts, estimate_normals(pts))
+    return planes if _planes_explain(pts, planes, plane_fit_min) else []
+
+
 def object_surface(P, plane_fit_min: float = 0.85) -> ObjectSurface:
     """Normals and faces of an object cloud ``P`` (N, 3): Open3D normals, planes segmented on
     them (:func:`segment_planes`), each face's points given the face's normal (more accurate
@@ -258,8 +271,7 @@ def object_surface(P, plane_fit_min: float = 0.85) -> ObjectSurface:
     pts = _as_cloud(P)
     normals = estimate_normals(pts)
     planes = segment_planes(pts, normals)
-    explained = plane_fit(pts, planes)
-    if explained < plane_fit_min or len(planes) < 4:
+    if not _planes_explain(pts, planes, plane_fit_min):
         T_box, ext = oriented_bounding_box(pts)
         pts = box_surface_points(T_box, ext, spacing=0.004)
         normals = estimate_normals(pts)

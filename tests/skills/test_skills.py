@@ -18,7 +18,8 @@ from rpo_framework.interfaces import CloudState, FailureMode, SampleContext, Ski
 from rpo_framework.registry import get_registry
 from rpo_framework.robot import along_normal
 from rpo_framework.scene import Surface
-from rpo_framework.skills_base import antipodal_angles, object_frame_path, planar_about, refine_contact, shift_carried
+from rpo_framework.skills_base import (antipodal_angles, object_frame_path, planar_about, refine_contact, refine_onto_face,
+                                       shift_carried)
 from rpo_framework.task import parse_task
 
 SKILLS = ["pull_right", "pull_left", "push_right", "push_left", "grasp_reorient", "pick_place"]
@@ -315,6 +316,34 @@ def test_contact_refinement_depth_is_unbiased_on_a_noisy_face():
         cloud = CloudState(points=noisy, points_ds=noisy[:100], T_from_root=np.eye(4), root_id=400 + k, surface="table")
         depth.append(refine_contact(T, cloud, surface_radius=0.01)[2, 3] - 0.15)
     assert abs(np.mean(depth)) < 0.0004 and np.std(depth) < 0.001
+
+
+def test_contact_refinement_onto_the_face_the_palm_faces():
+    """A palm meant for the +x side of a noisy box, 6 mm below its top edge: the cloud point
+    nearest its normal line can be a noisy point of the top face, centimetres inside the
+    side; refinement onto the face the palm faces puts it on the side, at the side's depth.
+    On a clean face it gives the face's depth; a cloud without planar faces (a sphere)
+    has no face to refine onto."""
+    T_box = make_transform(p=[0.4, 0.0, 0.125])
+    size = np.array([0.08, 0.07, 0.06])
+    rng = np.random.default_rng(2)
+    clean = box_surface_points(T_box, size, 0.004)
+    clean = clean[clean[:, 2] > 0.125 - 0.03 + 1e-6]  # the cameras never see the bottom
+    T = make_transform(_frame([1, 0, 0], [0, 0, 1]), [0.43, 0.01, 0.155 - 0.006])  # 1 cm inside the +x face
+    on = refine_onto_face(T, _cloud(clean))
+    assert on[0, 3] == pytest.approx(0.44, abs=1e-9) and np.array_equal(on[1:3, 3], T[1:3, 3])
+    assert np.array_equal(on[:3, :3], T[:3, :3])
+    nearest, face = [], []
+    for k in range(20):
+        noisy = clean + rng.normal(0.0, 0.0025, clean.shape)
+        cloud = CloudState(points=noisy, points_ds=noisy[:100], T_from_root=np.eye(4), root_id=600 + k, surface="table")
+        nearest.append(refine_contact(T, cloud, surface_radius=0.01)[0, 3] - 0.44)
+        face.append(refine_onto_face(T, cloud)[0, 3] - 0.44)
+    assert np.max(np.abs(face)) < 0.002 and abs(np.mean(face)) < 0.0007
+    assert np.max(np.abs(nearest)) > 0.01  # the nearest-point rule lands inside the side at times
+    S = rng.normal(size=(1500, 3))
+    S = 0.05 * S / np.linalg.norm(S, axis=1, keepdims=True) + [0.4, 0.0, 0.15]
+    assert refine_onto_face(T, _cloud(S)) is None
 
 
 def test_interpolation_about_the_object():
