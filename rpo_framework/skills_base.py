@@ -29,10 +29,12 @@ frame transform of the object) is realised by moving every palm in contact by th
 6. **retract** (execution only): back to the home configuration (a transit again).
 
 Contact refinement (paper appendix): before anything else each ``T_pc`` is moved along its
-normal to the dense-cloud point nearest to that line (:func:`refine_contact`, the rule of
-:func:`rpo_framework.geometry.nearest_along_ray`), orientation unchanged; its depth along
-the normal is the median of the cloud points within ``refine_surface_radius`` of that
-point, so that depth noise does not put the contact off the face.
+normal onto the cloud, orientation unchanged. Where the cloud has planar faces
+(:func:`refine_onto_face`) it goes onto the face the palm faces, at the median depth of that
+face's points near the normal line; otherwise (:func:`refine_contact`, the rule of
+:func:`rpo_framework.geometry.nearest_along_ray`) to the dense-cloud point nearest that
+line, at the median depth of the cloud points within ``refine_surface_radius`` of the
+line. Either way depth noise does not put the contact off the face.
 
 ``feasible`` runs the two-stage FeasibleMotion of :mod:`rpo_framework.feasibility` on the
 sparse Cartesian motion (a :class:`~rpo_framework.motion.CartesianMotion`, waypoints
