@@ -33,7 +33,7 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
 (`rpo train --skill pull_left --data data/pull_right` does it; `docs/learning.md`,
 "Mirror-symmetric skills").
 
-**Status (2026-12-24).** Two rounds of data live side by side:
+**Status (2026-12-25).** Two rounds of data live side by side:
 - **v3** (`datasets/<skill>_v3/`, compact, in the repository; cuboid sides 5–17 cm, the
   robot's convex-hull collision model, the oracle's full-circle palm angles, pulls to any
   yaw, grasp-reorients about every grasp axis: rolls, pitches and the few feasible flips;
@@ -44,9 +44,11 @@ Left-arm models are trained on the right arm's data mirrored through the x-z pla
   paper's ablations): `indep_mask/grasp_reorient` (stopped by hand for time after 36
   epochs, its best at 35, still improving), `joint_trans/grasp_reorient` (stopped early),
   `indep_mask`, `joint_trans` and `pointnet` push_right (stopped by `--patience 6`) and
-  `pointnet/grasp_reorient` (stopped by hand for time after 51 epochs, its best at 51 and
-  still improving: val total 0.307 against 0.18 for the GAT joint mask, its mask loss 0.06
-  against 0.02). The ablation trainings each ran on one core of this 2-core machine
+  `pointnet/grasp_reorient`: 51 epochs at the default learning rate (stopped by hand for
+  time, its best at 51 and still improving: val total 0.307; that run's losses are in
+  `history-first-run.csv`), then 24 more from those weights at `--lr 0.0005`
+  (`--init-from models/pointnet/grasp_reorient`, stopped by hand for time, best at 24:
+  val total 0.241 against 0.18 for the GAT joint mask, its mask loss 0.047 against 0.02). The ablation trainings each ran on one core of this 2-core machine
   (`OMP_NUM_THREADS=1 taskset -c N rpo train ...`): PointNet++ about 60 s an epoch on
   push_right and 75-100 s on grasp_reorient, the GAT variants 20-160 s (`seconds` in each
   `history.csv`; the slow ones shared the machine with data generation or evaluation).
@@ -87,7 +89,7 @@ def rows(root: Path) -> list[dict]:
             "params": c.get("parameters"), "size_mb": size / 1e6, "epochs": len(hist), "best": c.get("epoch"),
             "data": c["dataset"], "m": m, "seconds": sum(float(h.get("seconds", 0) or 0) for h in hist),
             "folder": run.relative_to(root).as_posix(), "patience": c.get("training", {}).get("patience"),
-            "init_from": c.get("training", {}).get("init_from"),
+            "init_from": c.get("training", {}).get("init_from"), "lr": c.get("training", {}).get("lr"),
         })
     return out
 
@@ -171,6 +173,8 @@ def main() -> None:
         if r["init_from"]:  # fine-tuned from another model of this folder
             src = Path(r["init_from"]["path"]).as_posix()
             out += f" --init-from {src if src.startswith('models/') else 'models/' + src}"
+        if r["lr"] is not None and abs(float(r["lr"]) - 1e-3) > 1e-12:  # rpo train's default learning rate
+            out += f" --lr {r['lr']:g}"
         lines.append(f"OMP_NUM_THREADS=1 rpo train --skill {r['skill']} --model {model} "
                      + " ".join(f"--data {data_folder(x)}" for x in datas)
                      + f"{out} --epochs {max(args.epochs, r['epochs'])} --patience {r['patience'] or args.patience}{note}")
