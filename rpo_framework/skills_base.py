@@ -29,12 +29,12 @@ frame transform of the object) is realised by moving every palm in contact by th
 6. **retract** (execution only): back to the home configuration (a transit again).
 
 Contact refinement (paper appendix): before anything else each ``T_pc`` is moved along its
-normal onto the cloud, orientation unchanged. Where the cloud has planar faces
-(:func:`refine_onto_face`) it goes onto the face the palm faces, at the median depth of that
-face's points near the normal line; otherwise (:func:`refine_contact`, the rule of
-:func:`rpo_framework.geometry.nearest_along_ray`) to the dense-cloud point nearest that
-line, at the median depth of the cloud points within ``refine_surface_radius`` of the
-line. Either way depth noise does not put the contact off the face.
+normal onto the cloud, orientation unchanged (:func:`refine_contact`, the rule of
+:func:`rpo_framework.geometry.nearest_along_ray`): to the dense-cloud point nearest that
+line, at the median depth of the cloud points within ``refine_surface_radius`` of the line,
+so that depth noise does not put the contact off the face. With ``refine_on_faces`` (off by
+default) a cloud with planar faces is refined onto the face the palm faces instead
+(:func:`refine_onto_face`).
 
 ``feasible`` runs the two-stage FeasibleMotion of :mod:`rpo_framework.feasibility` on the
 sparse Cartesian motion (a :class:`~rpo_framework.motion.CartesianMotion`, waypoints
@@ -147,8 +147,9 @@ class PalmSkillSettings(PluginSettings):
                                                        "no refinement")
     refine_surface_radius: float = Field(0.01, description="m: the depth is the median of the cloud points this "
                                                            "near the normal line (0: the found point's own)")
-    refine_on_faces: bool = Field(True, description="refine onto the planar face the palm faces where the cloud "
-                                                    "has planar faces (refine_onto_face), else onto the nearest point")
+    refine_on_faces: bool = Field(False, description=(
+        "refine onto the planar face the palm faces where the cloud has planar faces (refine_onto_face) instead "
+        "of onto the nearest point; off: the bookshelf sweep gave 5/10 with it, 8/10 without (docs/clouds.md)"))
     refine_face_deg: float = Field(25.0, gt=0.0, lt=90.0, description="deg: a face qualifies when its normal is "
                                                                       "this close to the palm's")
 

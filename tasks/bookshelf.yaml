@@ -32,10 +32,15 @@ skeleton:
 # 0.28 m), where both arms reach it clear of the shelf.
 #
 # Samplers: the learned gat_cvae for every step at the paper's prior, with the v3 models of
-# models/joint_mask/ (cuboids up to 17 cm). 10-seed sweep on 2026-12-24 (rpo run
-# tasks/bookshelf.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
-# tasks/bookshelf.yaml runs them all, two at a time):
-#   gat_cvae: 7 of 10 succeed (all but seeds 0, 4, 6), plans found for all ten (17 s median,
+# models/joint_mask/ (cuboids up to 17 cm). 10-seed sweep (rpo run tasks/bookshelf.yaml
+# --seed S, S = 0-9; python benchmarks/task_sweep.py tasks/bookshelf.yaml runs them all, two
+# at a time):
+#   gat_cvae, 2026-12-25 with the contact refinement of this version: 8 of 10 succeed (all
+#     but seeds 0 and 6; the book ends 2.3 and 3.8 cm / 90 deg off its goal), plans found for
+#     all ten (12 s median, max 29 s), final errors <= 2.2 cm / 0.4 deg, 11 replans in all
+#     (benchmarks/results/task-sweep-2026-12-25-bookshelf-v3d-nofaces; with
+#     refine_on_faces on, 5 of 10).
+#   gat_cvae, 2026-12-24: 7 of 10 succeed (all but seeds 0, 4, 6), plans found for all ten (17 s median,
 #     max 41 s), final errors <= 1.7 cm / 2 deg, 12 replans in all (re-swept after the
 #     learned sampler gained the unseen support face, face-only palm alignment and
 #     antipodal squeezes; before them also 7 of 10, seeds 0, 4, 9 failing). Seed 0: two
@@ -44,11 +49,12 @@ skeleton:
 #     off the shelf (49 cm / 91 deg, contact kept); seed 6: the grasp-reorient set the book
 #     down 3.2 cm off and the replan found no pick-place within 60 s. (With the first-round pick-place model of models/wide/ and the last
 #     step's palms as predicted: 4 of 10, four of the failures in the pick-place.)
-#   heuristic (--set samplers.default=heuristic): 4 of 10 (seeds 1, 4, 5, 8), plans in 9 s
+#   heuristic (--set samplers.default=heuristic), 2026-12-24: 4 of 10 (seeds 1, 4, 5, 8), plans in 9 s
 #     median; its pulls of the 16 cm book miss their yaw by 33-108 deg and its pick-places
 #     drop the book.
 # This is below the 9 of 10 the learned-sampler issue asks for; what is left is the
-# executions: pulls of the 16 cm book that miss its yaw, and pick-places onto the shelf.
+# executions: pulls of the 16 cm book that miss its yaw, and pick-places onto the shelf
+# that leave the book a quarter turn off.
 # The task runs the default planner seed, 0.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
