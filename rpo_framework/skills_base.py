@@ -180,6 +180,14 @@ _TREES: RootCache[cKDTree] = RootCache(8)
 _FACES: RootCache[list[Plane]] = RootCache(8)
 
 
+def _line_coordinates(points: np.ndarray, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth along the unit ``d`` from ``o`` and distance from the line ``o + s d`` of
+    each of ``points`` (N, 3)."""
+    rel = points - o
+    depth = rel @ d
+    return depth, np.linalg.norm(rel - np.outer(depth, d), axis=1)
+
+
 def refine_onto_face(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, max_offset: float = 0.01,
                      surface_radius: float = 0.01, max_deg: float = 25.0) -> np.ndarray | None:
     """Contact refinement onto a face of the cloud: the contact moves along the palm normal
@@ -200,22 +208,18 @@ def refine_onto_face(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03
     if not faces:
         return None
     T_inv = invert(cloud.T_from_root)
-    R_inv = T_inv[:3, :3]
-    o = R_inv @ T_pc[:3, 3] + T_inv[:3, 3]
-    d = -(R_inv @ T_pc[:3, 1])  # into the object, root frame
+    o = transform_points(T_inv, T_pc[:3, 3])
+    d = -(T_inv[:3, :3] @ T_pc[:3, 1])  # into the object, root frame
     P = _TREES.get(cloud, cKDTree).data  # the root points
     best = None
     for pl in faces:
         facing = -float(pl.normal @ d)  # cos of the angle between the face's and the palm's normals
         if facing < np.cos(np.radians(max_deg)):
             continue
-        s = -(float(pl.normal @ o) + pl.offset) / -facing
+        s = (float(pl.normal @ o) + pl.offset) / facing  # where the line crosses the plane
         if abs(s) > max_dist:
             continue
-        pts = P[pl.indices]
-        rel = pts - o
-        depth = rel @ d
-        lateral = np.linalg.norm(rel - np.outer(depth, d), axis=1)
+        depth, lateral = _line_coordinates(P[pl.indices], o, d)
         if lateral.min() > max_offset or (best is not None and abs(s) >= abs(best[0])):
             continue
         near = depth[lateral <= surface_radius]
@@ -262,25 +266,23 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     if dist[best] <= max_offset:
         out[:3, 3] = P[idx[best]]
         if surface_radius > 0:
-            out[:3, 3] += surface_depth(tree, P[idx[best]], origin, direction, T_inv,
+            out[:3, 3] += surface_depth(tree, idx[best], origin, direction, T_inv,
                                         surface_radius, max_offset) * direction
     return out
 
 
-def surface_depth(tree: cKDTree, found: np.ndarray, origin: np.ndarray, direction: np.ndarray, T_inv: np.ndarray,
+def surface_depth(tree: cKDTree, found: int, origin: np.ndarray, direction: np.ndarray, T_inv: np.ndarray,
                   radius: float, max_offset: float) -> float:
-    """Depth (m, along ``direction``, from the ``found`` cloud point) of the surface the line
-    ``origin + s * direction`` meets: the median over the cloud points within ``radius`` of
-    the line and of the found point's depth (then of the median's) (:func:`refine_contact`).
-    ``tree`` holds the cloud's root points, ``T_inv`` maps world to root."""
-    R_inv = T_inv[:3, :3]
-    d = R_inv @ direction
-    o = R_inv @ origin + T_inv[:3, 3]
-    f = R_inv @ found + T_inv[:3, 3]
+    """Depth (m, along ``direction``, from the cloud point of index ``found``) of the surface
+    the line ``origin + s * direction`` meets: the median over the cloud points within
+    ``radius`` of the line and of the found point's depth (then of the median's)
+    (:func:`refine_contact`). ``tree`` holds the cloud's root points, ``T_inv`` maps world to
+    root."""
+    d = T_inv[:3, :3] @ direction
+    o = transform_points(T_inv, origin)
+    f = tree.data[found]
     near = np.asarray(tree.query_ball_point(f, 2.0 * radius + max_offset), int)
-    rel = tree.data[near] - o
-    depth = rel @ d
-    lateral = np.linalg.norm(rel - np.outer(depth, d), axis=1)
+    depth, lateral = _line_coordinates(tree.data[near], o, d)
     depth = depth[lateral <= radius]
     centre = float((f - o) @ d)
     for _ in range(2):
