@@ -41,11 +41,13 @@ KINDS = {
 
 
 def row(kind: str, mode: str, seed: int, report, wall_s: float, points: int | None, settings: list[str]) -> dict:
+    from rpo_framework.session import replan_count
+
     d = report.as_dict()
     cloud = d.get("cloud") or {}
     return {"cloud": kind, "mode": mode, "settings": " ".join(settings), "seed": seed, "points": points, "plan_found": d["plan_found"],
             "success": d["success"], "planning_time_s": d["planning_time_s"], "samples": d["samples"],
-            "error_cm": d["pose_error_cm"], "error_deg": d["pose_error_deg"], "replans": len(d["replans"]),
+            "error_cm": d["pose_error_cm"], "error_deg": d["pose_error_deg"], "replans": replan_count(d["replans"]),
             "frame_vs_true_cm": (cloud.get("pose_vs_true_object") or {}).get("cm"),
             "hull_extents": cloud.get("hull_extents"), "wall_s": round(wall_s, 1)}
 

@@ -37,9 +37,11 @@ def seed_range(text: str) -> list[int]:
 
 
 def report_row(task: str, sampler: str, seed: int, report: dict, wall_s: float | None = None) -> dict:
+    from rpo_framework.session import replan_count
+
     return {"task": task, "sampler": sampler, "seed": seed, "wall_s": wall_s, "plan_found": report["plan_found"],
             "success": report["success"], "planning_time_s": report["planning_time_s"], "samples": report["samples"],
-            "replans": sum(not r.get("lost") for r in report["replans"] or []), "pose_error_cm": report["pose_error_cm"],
+            "replans": replan_count(report["replans"]), "pose_error_cm": report["pose_error_cm"],
             "pose_error_deg": report["pose_error_deg"]}
 
 

@@ -227,6 +227,12 @@ def show_step(backend: Backend, step: Any) -> None:
 MIN_SEEN_POINTS = 20
 
 
+def replan_count(replans: list[dict] | None) -> int:
+    """How many replans a run's ``replans`` record (:meth:`Session.execute`) holds: its
+    entries but a stop for an object out of view (``lost``)."""
+    return sum(not r.get("lost") for r in replans or [])
+
+
 def cloud_offset(planned: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, float, float]:
     """How far the observed cloud is from the planned one: the rigid correction ``T`` (ICP
     of the planned cloud onto the observed one), the move of the planned centroid under it

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from ..errors import RpoError
+from ..session import replan_count
 from .multistep_records import BUDGET_S, MODES
 from .problems import SKELETONS, SKIPPED, is_flip, random_problem
 from .single_step import SamplerSpec
@@ -108,7 +109,7 @@ def run_trial(job: MultistepJob) -> dict[str, Any]:
                    samples=int(d["samples"] or 0), samples_per_step=list(stats.get("samples_per_step") or []),
                    failures={m: int(v) for m, v in (d["failures"] or {}).items() if v},
                    pose_error_cm=d["pose_error_cm"], pose_error_deg=d["pose_error_deg"],
-                   steps_executed=len(d["executed"]), replans=sum(not r.get("lost") for r in d["replans"] or []),
+                   steps_executed=len(d["executed"]), replans=replan_count(d["replans"]),
                    contact_lost=any(not e["contact_kept"] for e in d["executed"]))
         rec["failures_by_step"] = tracker.finish(d["failures"] or {}, d["plan_found"])
         missed = next((e for e in d["executed"] if not e["ok"]), None)
