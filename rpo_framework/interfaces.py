@@ -368,6 +368,15 @@ class Backend(abc.ABC):
     def contacts(self, a: str, b: str) -> int:
         """Number of contact points between two named bodies (see ``Robot.in_collision``)."""
 
+    def contact_force(self, a: str, b: str) -> float:
+        """Summed normal force (N) between two named bodies over the last physics step. The
+        palm skills' force-regulated grip (``grip_force``) reads it; a backend that cannot
+        measure forces leaves this default, and such skills need ``grip_force: 0``."""
+        from .errors import RpoError
+
+        raise RpoError(f"backend {self.name!r} does not measure contact forces: set the skill setting "
+                       "grip_force to 0 to run its palm skills open-loop")
+
     @abc.abstractmethod
     def snapshot(self) -> Any: ...
 

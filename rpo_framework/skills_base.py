@@ -68,6 +68,7 @@ from .cloud_cache import RootCache
 from .feasibility import EXEC_JUMP, check_motion
 from .geometry import (Plane, cloud_faces, geodesic_angle, invert, make_transform, pose_error, slerp_rotations,
                        transform_points)
+from .grip import Grip
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import CartesianMotion, FeasibilitySettings, MotionSegment, Transit, TransitSettings
@@ -155,6 +156,15 @@ class PalmSkillSettings(PluginSettings):
 
     # ---- measuring the execution
     monitor_dt: float = Field(0.25, description="s between contact checks while manipulating")
+    grip_force: float = Field(0.0, ge=0.0, description=(
+        "N: each palm's normal force while it holds the object, kept by moving it along its normal "
+        "(a guarded press, then regulated every grip_dt; rpo_framework.grip); 0: the open-loop press of "
+        "press_depth"))
+    grip_gain: float = Field(2e-5, gt=0.0, description="m of palm offset per N of force error, per update")
+    grip_max_offset: float = Field(0.004, ge=0.0, description="m the regulated palm may go deeper than planned")
+    grip_dt: float = Field(0.1, gt=0.0, description="s between force updates while manipulating")
+    grip_settle_s: float = Field(0.5, ge=0.0, description="s at most held after the press to reach the force")
+    grip_tolerance: float = Field(0.25, gt=0.0, description="share of grip_force the settled force may be off")
     success_cm: float = Field(SUCCESS_CM, description="cm: an execution succeeds within this distance ...")
     success_deg: float = Field(SUCCESS_DEG, description="... and this angle (deg) of the requested subgoal")
 
@@ -532,10 +542,20 @@ class PalmSkill(Skill):
         # the skill's own phases
         contact_ok = True
         counts: dict[str, list[int]] = {a: [] for a in self.arms}
+        grip = Grip(backend, robot, self.arms, s, {a: self.press(robot, a) for a in self.arms}) \
+            if s["grip_force"] > 0 else None
         for seg in motion.segments:
             q = self._densify(robot, seg)
             ts = time.perf_counter()
-            if seg.in_contact:
+            label = f"{self.name}:{seg.label}"
+            if grip is not None and seg.label == "press":
+                grip.press(q, label)
+                grip.settle(q[-1], label)
+            elif grip is not None and seg.in_contact:
+                contact_ok &= grip.manipulate(q, label, counts)
+            elif grip is not None and seg.label == "release":
+                grip.release(q, label)
+            elif seg.in_contact:
                 n_chunk = max(1, int(round(s["monitor_dt"] / s["dt"])))
                 for k in range(0, len(q) - 1, n_chunk):
                     chunk = q[k:k + n_chunk + 1]
@@ -559,6 +579,8 @@ class PalmSkill(Skill):
         achieved = T_after @ invert(T_before)
         cm, deg = pose_error(T_after, motion.T_o @ T_before)
         ok = cm <= s["success_cm"] and deg <= s["success_deg"]
+        if grip is not None:
+            info["grip"] = grip.info()
         info.update(contact_counts=counts, wall_s=round(time.perf_counter() - t0, 3),
                     T_pc_refined={a: T.tolist() for a, T in motion.T_pc.items()})
         reason = "" if ok else f"pose error {cm:.1f} cm / {deg:.1f} deg" + ("" if contact_ok else " (contact lost)")

@@ -20,6 +20,7 @@ physics hooks, each a few lines:
 * ``_save_state()`` / ``_load_state(state)`` -- the physics world's full state;
 * ``_count_contacts(a, b)`` -- contact points between two named entities after the last
   physics step;
+* ``_contact_force(a, b)`` -- their summed normal force (N) over the last physics step;
 * ``_pacer()`` -- what to call after each physics step of ``execute`` and ``step``; by
   default nothing (a viewer paces to real time);
 
@@ -142,6 +143,9 @@ class SceneBackend(Backend):
         raise NotImplementedError
 
     def _count_contacts(self, a: str, b: str) -> int:
+        raise NotImplementedError
+
+    def _contact_force(self, a: str, b: str) -> float:
         raise NotImplementedError
 
     def _pacer(self) -> Callable[[], None]:
@@ -289,11 +293,20 @@ class SceneBackend(Backend):
                   "duration_s": n * self.time_step, "object_moved_cm": cm, "object_rotated_deg": deg,
                   "label": trajectory.label})
 
+    def _check_names(self, *names: str) -> None:
+        w = self._require()
+        for n in names:
+            if n not in w.entities:
+                raise RpoError(f"unknown body name {n!r}; names: {', '.join(sorted(w.entities))}")
+
     def contacts(self, a: str, b: str) -> int:
         """Contact points (touching or penetrating, within 1 mm) between entities ``a`` and
         ``b`` after the last physics step; names as in ``Robot.in_collision``."""
-        w = self._require()
-        for n in (a, b):
-            if n not in w.entities:
-                raise RpoError(f"unknown body name {n!r}; names: {', '.join(sorted(w.entities))}")
+        self._check_names(a, b)
         return self._count_contacts(a, b)
+
+    def contact_force(self, a: str, b: str) -> float:
+        """Summed normal force (N) between entities ``a`` and ``b`` over the last physics
+        step; names as in ``Robot.in_collision``."""
+        self._check_names(a, b)
+        return self._contact_force(a, b)

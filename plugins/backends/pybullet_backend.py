@@ -302,11 +302,11 @@ class PybulletBackend(SceneBackend):
         connected()
         return pace
 
-    def _count_contacts(self, a: str, b: str) -> int:
+    def _contact_points(self, a: str, b: str) -> Iterator[tuple]:
+        """pybullet's contact points (within 1 mm) between entities ``a`` and ``b``."""
         w = self._phys
         bodies_a = {body for body, _ in w.entities[a].parts}
         bodies_b = {body for body, _ in w.entities[b].parts}
-        count = 0
         for ba in bodies_a:
             for bb in bodies_b:
                 for cp in pb.getContactPoints(bodyA=ba, bodyB=bb, physicsClientId=w.cid):
@@ -314,8 +314,13 @@ class PybulletBackend(SceneBackend):
                         continue
                     na, nb = w.name_of.get((cp[1], cp[3])), w.name_of.get((cp[2], cp[4]))
                     if {na, nb} == {a, b} or (a == b and na == nb == a):
-                        count += 1
-        return count
+                        yield cp
+
+    def _count_contacts(self, a: str, b: str) -> int:
+        return sum(1 for _ in self._contact_points(a, b))
+
+    def _contact_force(self, a: str, b: str) -> float:
+        return float(sum(cp[9] for cp in self._contact_points(a, b)))
 
     # ------------------------------------------------------------------ cameras
 

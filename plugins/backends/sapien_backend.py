@@ -332,15 +332,22 @@ class SapienBackend(SceneBackend):
         if self._viewer is not None and not self._viewer.closed:
             self._viewer.render()
 
-    def _count_contacts(self, a: str, b: str) -> int:
+    def _contact_points(self, a: str, b: str) -> Iterator[Any]:
+        """SAPIEN's contact points (separation within ``CONTACT_COUNT_DISTANCE``) between
+        entities ``a`` and ``b`` after the last physics step."""
         name_of = self._phys.name_of
-        count = 0
         for c in self._phys.contacts():
             b0, b1 = c.bodies
             na, nb = name_of.get(b0.entity.per_scene_id), name_of.get(b1.entity.per_scene_id)
             if {na, nb} == {a, b} or (a == b and na == nb == a):
-                count += sum(1 for p in c.points if p.separation <= CONTACT_COUNT_DISTANCE)
-        return count
+                yield from (p for p in c.points if p.separation <= CONTACT_COUNT_DISTANCE)
+
+    def _count_contacts(self, a: str, b: str) -> int:
+        return sum(1 for _ in self._contact_points(a, b))
+
+    def _contact_force(self, a: str, b: str) -> float:
+        # a point's impulse over the step is its force times the step
+        return float(sum(np.linalg.norm(p.impulse) for p in self._contact_points(a, b)) / self.time_step)
 
     # ------------------------------------------------------------------ cameras
 

@@ -389,6 +389,17 @@ def test_snapshot_restore_and_contacts(backend):
     np.testing.assert_allclose(backend.robot_configuration(), state[1], atol=2e-3)
 
 
+def test_contact_force_of_a_resting_object_is_its_weight(backend):
+    """``contact_force`` sums the normal forces of a pair: the 0.2 kg box resting on the
+    table is held up by its weight, and nothing presses the palms."""
+    backend.step(0.2)
+    weight = 0.2 * 9.81
+    assert backend.contact_force("object", "table") == pytest.approx(weight, rel=0.15)
+    assert backend.contact_force("palm_right", "object") == 0.0
+    with pytest.raises(RpoError, match="unknown body name"):
+        backend.contact_force("object", "no_such_body")
+
+
 def test_a_failed_convex_decomposition_warns_and_gives_none(tmp_path):
     """Both backends decompose through ``_vhacd.decompose``: a mesh VHACD cannot read is
     a warning naming it and ``None`` (the caller falls back to the convex hull)."""

@@ -444,3 +444,59 @@ def test_preconditions():
         reg.create("precondition", "reorient_region", x_range=[0.5, 0.4])
     with pytest.raises(RpoError, match="y_range: must be two numbers"):
         reg.create("precondition", "reorient_region", y_range=[0.1])
+
+
+# ----------------------------------------------------------------- force-regulated grip
+
+
+def test_the_grip_moves_a_palm_along_its_normal_only(scene):
+    from rpo_framework.grip import Grip
+
+    backend, _ = scene(*CASES["grasp_reorient"][:4])
+    robot = backend.robot
+    grip = Grip(backend, robot, ("left", "right"), _skill("grasp_reorient", grip_force=20.0).settings,
+                {"left": 0.008, "right": 0.008})
+    q = np.asarray(robot.home(), float)
+    moved = grip._shift(q, {"left": 0.002, "right": -0.001})
+    for arm, d in (("left", 0.002), ("right", -0.001)):
+        sl = robot.arm_slice(arm)
+        T0, T1 = robot.fk(arm, q[sl]), robot.fk(arm, moved[sl])
+        np.testing.assert_allclose(T1[:3, 3], along_normal(T0, -d)[:3, 3], atol=2e-5)
+        assert pose_error(T1, T0)[1] < 0.01
+
+
+def test_a_regulated_grip_holds_its_force_where_a_fixed_press_crushes(scene):
+    """Contacts 3 mm inside the faces: the fixed press squeezes far harder than the grip's
+    target; with ``grip_force`` the guarded press stops short of the planned depth and the
+    palms' forces stay near the target through the lift and carry. (Whether the object then
+    stays put in the grip is the benchmark's question: docs/architecture.md.)"""
+    size, xy, yaw, rpy, seed = CASES["grasp_reorient"]
+    forces = {}
+    for grip in (0.0, 25.0):
+        backend, cloud = scene(size, xy, yaw, rpy)
+        skill = _skill("grasp_reorient", grip_force=grip, refine_contacts=False)
+        params, _ = _first_feasible(skill, backend, cloud, seed)
+        params = SkillParams(T_o=params.T_o, T_pc={a: along_normal(T, -0.003) for a, T in params.T_pc.items()},
+                             target_surface=params.target_surface)
+        feas = skill.feasible(params, cloud, backend)
+        assert feas.ok, feas.reason
+        read = []
+        execute = backend.execute
+
+        def logged(traj, execute=execute, backend=backend, read=read):
+            res = execute(traj)
+            if traj.label.endswith((":lift", ":carry")):
+                read.append(backend.contact_force("palm_left", "object"))
+            return res
+
+        backend.execute = logged
+        res = skill.execute(params, cloud, backend, feas)
+        forces[grip] = float(np.median(read))
+        if grip:
+            g = res.info["grip"]
+            assert g["target_N"] == 25.0 and g["offset_mm"]["left"] < 0  # short of the planned press
+            assert len(g["forces_N"]["left"]) > 10
+            assert 12.5 <= forces[grip] <= 50.0, forces
+        else:
+            assert "grip" not in res.info
+    assert forces[0.0] > 2 * forces[25.0], forces
