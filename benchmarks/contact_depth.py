@@ -16,6 +16,7 @@ several ``press_depth`` settings of the skill (docs/evaluation.md: the press win
     python benchmarks/contact_depth.py --skill grasp_reorient --sampler heuristic
     python benchmarks/contact_depth.py --skill pull_right --sampler gat_cvae --objects 6
     python benchmarks/contact_depth.py --skill grasp_reorient --no-noise --press-depth 0,0.001,0.002 --objects 4
+    python benchmarks/contact_depth.py --skill grasp_reorient --set guarded_press=true
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
+import yaml
 
 from rpo_framework.evaluation.single_step import problems
 from rpo_framework.geometry import invert
@@ -56,14 +58,17 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--no-noise", action="store_true", help="only the noise-free cloud")
     ap.add_argument("--press-depth", default="", help="comma-separated press_depth values (m) to execute with")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a skill setting (YAML value), e.g. --set guarded_press=true; repeatable")
     args = ap.parse_args()
+    extra = {k: yaml.safe_load(v) for k, _, v in (item.partition("=") for item in args.set)}
     reg = get_registry()
     depths = [float(x) for x in args.press_depth.split(",") if x] or [None]
     settings = [(noise, d) for noise in ((False,) if args.no_noise else (False, True)) for d in depths]
     stats = {k: {"reached": 0, "executed": 0, "offsets": [], "angles": []} for k in settings}
     for k, p in enumerate(problems(args.skill, objects=args.objects, poses=2, seed=args.seed)):
         for noise, depth in settings:
-            skill = reg.create("skill", args.skill, **({} if depth is None else {"press_depth": depth}))
+            skill = reg.create("skill", args.skill, **extra, **({} if depth is None else {"press_depth": depth}))
             sampler = reg.create("sampler", args.sampler)
             task = single_skill_task(args.skill, p.size, p.start, sampler=args.sampler)
             task["perception"] = {"width": 320, "height": 240, "noise": {"enabled": noise}}

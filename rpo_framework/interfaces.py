@@ -370,12 +370,13 @@ class Backend(abc.ABC):
 
     def contact_force(self, a: str, b: str) -> float:
         """Summed normal force (N) between two named bodies over the last physics step. The
-        palm skills' force-regulated grip (``grip_force``) reads it; a backend that cannot
-        measure forces leaves this default, and such skills need ``grip_force: 0``."""
+        palm skills' guarded press (``guarded_press``, :mod:`rpo_framework.grip`) reads it;
+        a backend that cannot measure forces leaves this default, and its palm skills need
+        ``guarded_press: false``."""
         from .errors import RpoError
 
         raise RpoError(f"backend {self.name!r} does not measure contact forces: set the skill setting "
-                       "grip_force to 0 to run its palm skills open-loop")
+                       "guarded_press to false to press open-loop")
 
     @abc.abstractmethod
     def snapshot(self) -> Any: ...

@@ -68,7 +68,7 @@ from .cloud_cache import RootCache
 from .feasibility import EXEC_JUMP, check_motion
 from .geometry import (Plane, cloud_faces, geodesic_angle, invert, make_transform, pose_error, slerp_rotations,
                        transform_points)
-from .grip import Grip
+from .grip import GuardedPress
 from .interfaces import (Backend, CloudState, ExecutionResult, FailureMode, Feasibility, JointTrajectory, Robot,
                          Skill, SkillParams)
 from .motion import CartesianMotion, FeasibilitySettings, MotionSegment, Transit, TransitSettings
@@ -146,6 +146,9 @@ class PalmSkillSettings(PluginSettings):
     refine_max_dist: float = Field(0.03, description="m searched either side of T_pc along the normal")
     refine_max_offset: float = Field(0.01, description="m: no cloud point this close to the searched line, "
                                                        "no refinement")
+    refine_first_hit: float = Field(0.004, ge=0.0, description=(
+        "m: the refined contact is the first surface along the normal among the cloud points this close to "
+        "the line (refine_contact); 0: the point nearest the line"))
     refine_surface_radius: float = Field(0.01, description="m: the depth is the median of the cloud points this "
                                                            "near the normal line (0: the found point's own)")
     refine_on_faces: bool = Field(False, description=(
@@ -156,15 +159,12 @@ class PalmSkillSettings(PluginSettings):
 
     # ---- measuring the execution
     monitor_dt: float = Field(0.25, description="s between contact checks while manipulating")
-    grip_force: float = Field(0.0, ge=0.0, description=(
-        "N: each palm's normal force while it holds the object, kept by moving it along its normal "
-        "(a guarded press, then regulated every grip_dt; rpo_framework.grip); 0: the open-loop press of "
-        "press_depth"))
-    grip_gain: float = Field(2e-5, gt=0.0, description="m of palm offset per N of force error, per update")
-    grip_max_offset: float = Field(0.004, ge=0.0, description="m the regulated palm may go deeper than planned")
-    grip_dt: float = Field(0.1, gt=0.0, description="s between force updates while manipulating")
-    grip_settle_s: float = Field(0.5, ge=0.0, description="s at most held after the press to reach the force")
-    grip_tolerance: float = Field(0.25, gt=0.0, description="share of grip_force the settled force may be off")
+    guarded_press: bool = Field(False, description=(
+        "find each face by touch before pressing (rpo_framework.grip): the approach stops guard_margin short, "
+        "the palm advances until its force reaches touch_force, then presses the planned depth from there"))
+    touch_force: float = Field(0.3, gt=0.0, description="N: a palm's normal force that counts as touching the face")
+    guard_margin: float = Field(0.003, gt=0.0, description="m searched either side of the proposed contact")
+    guard_step: float = Field(0.0002, gt=0.0, description="m a searching palm advances per dt")
     success_cm: float = Field(SUCCESS_CM, description="cm: an execution succeeds within this distance ...")
     success_deg: float = Field(SUCCESS_DEG, description="... and this angle (deg) of the requested subgoal")
 
@@ -242,7 +242,7 @@ def refine_onto_face(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03
 
 
 def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, step: float = 0.001,
-                   max_offset: float = 0.01, surface_radius: float = 0.0) -> np.ndarray:
+                   max_offset: float = 0.01, surface_radius: float = 0.0, first_hit: float = 0.0) -> np.ndarray:
     """Paper appendix, "Contact Pose Refinement": search the line through ``T_pc`` along the
     palm normal (``max_dist`` either side, every ``step``) for the dense-cloud point closest
     to it and move the contact position there; the orientation is unchanged. When no cloud
@@ -261,8 +261,16 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     point of the cylinder has the found point's depth and nothing changes; within about
     5 mm of an edge the points of the next face pull the median in.
 
-    Same rule as :func:`rpo_framework.geometry.nearest_along_ray`, with the KD-tree cached
-    per observed object."""
+    With ``first_hit`` > 0 the found point is the first surface the palm meets on its way in:
+    of the cloud points within ``first_hit`` of the line, the one least deep along the
+    normal (the nearest-point rule only when there are none). Under depth noise the point
+    nearest the line can be a point of the next face, centimetres further in: a learned palm
+    meant for a side face a few millimetres below its top edge was refined 3 cm into the
+    side, onto the top face's points, and the grasp lost the object. On a noise-free face
+    both rules find the point where the line pierces it.
+
+    Otherwise the same rule as :func:`rpo_framework.geometry.nearest_along_ray`, with the
+    KD-tree cached per observed object."""
     P = cloud.points
     if P is None or len(P) == 0:
         return np.array(T_pc, float)
@@ -273,10 +281,18 @@ def refine_contact(T_pc: np.ndarray, cloud: CloudState, max_dist: float = 0.03, 
     dist, idx = tree.query(samples)
     out = np.array(T_pc, float)
     best = int(np.argmin(dist))
-    if dist[best] <= max_offset:
-        out[:3, 3] = P[idx[best]]
+    found, hit = int(idx[best]), bool(dist[best] <= max_offset)
+    if first_hit > 0:
+        cand = np.unique(np.concatenate([np.asarray(n, int) for n in tree.query_ball_point(samples, first_hit)]))
+        if len(cand):
+            depth, lateral = _line_coordinates(tree.data[cand], samples[0], T_inv[:3, :3] @ direction)
+            inside = lateral <= first_hit
+            if inside.any():
+                found, hit = int(cand[inside][np.argmin(depth[inside])]), True
+    if hit:
+        out[:3, 3] = P[found]
         if surface_radius > 0:
-            out[:3, 3] += surface_depth(tree, idx[best], origin, direction, T_inv,
+            out[:3, 3] += surface_depth(tree, found, origin, direction, T_inv,
                                         surface_radius, max_offset) * direction
     return out
 
@@ -405,7 +421,8 @@ class PalmSkill(Skill):
                                             max_deg=self.settings["refine_face_deg"])
                 T = face if face is not None else refine_contact(
                     T, cloud, self.settings["refine_max_dist"], max_offset=self.settings["refine_max_offset"],
-                    surface_radius=self.settings["refine_surface_radius"])
+                    surface_radius=self.settings["refine_surface_radius"],
+                    first_hit=self.settings["refine_first_hit"])
             out[arm] = T
         return out
 
@@ -540,33 +557,22 @@ class PalmSkill(Skill):
                                    contact_kept=False, reason=reason, info=info)
 
         # the skill's own phases
-        contact_ok = True
         counts: dict[str, list[int]] = {a: [] for a in self.arms}
-        grip = Grip(backend, robot, self.arms, s, {a: self.press(robot, a) for a in self.arms}) \
-            if s["grip_force"] > 0 else None
+        guard = GuardedPress(backend, robot, self.arms, s) if s["guarded_press"] else None
         for seg in motion.segments:
             q = self._densify(robot, seg)
             ts = time.perf_counter()
             label = f"{self.name}:{seg.label}"
-            if grip is not None and seg.label == "press":
-                grip.press(q, label)
-                grip.settle(q[-1], label)
-            elif grip is not None and seg.in_contact:
-                contact_ok &= grip.manipulate(q, label, counts)
-            elif grip is not None and seg.label == "release":
-                grip.release(q, label)
-            elif seg.in_contact:
-                n_chunk = max(1, int(round(s["monitor_dt"] / s["dt"])))
-                for k in range(0, len(q) - 1, n_chunk):
-                    chunk = q[k:k + n_chunk + 1]
-                    backend.execute(JointTrajectory(q=chunk, dt=s["dt"], label=f"{self.name}:{seg.label}"))
-                    for arm in self.arms:
-                        c = int(backend.contacts(palm_name(arm), "object"))
-                        counts[arm].append(c)
-                        contact_ok &= c > 0
+            if guard is not None and seg.label == "approach":
+                guard.approach(q, label)
+            elif guard is not None and seg.label == "press":
+                guard.press(q, label)
             else:
-                backend.execute(JointTrajectory(q=q, dt=s["dt"], label=f"{self.name}:{seg.label}"))
+                if guard is not None:
+                    q = np.array([guard.shift(row, guard.offset) for row in q])
+                self._run_phase(backend, seg, q, label, counts)
             info["phases"][seg.label] = round(time.perf_counter() - ts, 4)
+        contact_ok = all(c > 0 for arm in self.arms for c in counts[arm])
 
         # retract (the object is released: failing to get home is not a skill failure)
         if s["return_home"]:
@@ -579,13 +585,27 @@ class PalmSkill(Skill):
         achieved = T_after @ invert(T_before)
         cm, deg = pose_error(T_after, motion.T_o @ T_before)
         ok = cm <= s["success_cm"] and deg <= s["success_deg"]
-        if grip is not None:
-            info["grip"] = grip.info()
+        if guard is not None:
+            info["guarded_press"] = guard.info()
         info.update(contact_counts=counts, wall_s=round(time.perf_counter() - t0, 3),
                     T_pc_refined={a: T.tolist() for a, T in motion.T_pc.items()})
         reason = "" if ok else f"pose error {cm:.1f} cm / {deg:.1f} deg" + ("" if contact_ok else " (contact lost)")
         return ExecutionResult(ok=ok, object_pose_before=T_before, object_pose_after=T_after, achieved_T_o=achieved,
                                error_cm=cm, error_deg=deg, contact_kept=contact_ok, reason=reason, info=info)
+
+    def _run_phase(self, backend: Backend, seg: MotionSegment, q: np.ndarray, label: str,
+                   counts: dict[str, list[int]]) -> None:
+        """Execute one phase's joint rows; a phase in contact runs in chunks of
+        ``monitor_dt``, each palm's contacts with the object counted after each."""
+        s = self.settings
+        if not seg.in_contact:
+            backend.execute(JointTrajectory(q=q, dt=s["dt"], label=label))
+            return
+        n_chunk = max(1, int(round(s["monitor_dt"] / s["dt"])))
+        for k in range(0, len(q) - 1, n_chunk):
+            backend.execute(JointTrajectory(q=q[k:k + n_chunk + 1], dt=s["dt"], label=label))
+            for arm in self.arms:
+                counts[arm].append(int(backend.contacts(palm_name(arm), "object")))
 
     def _densify(self, robot: Robot, seg: MotionSegment) -> np.ndarray:
         """Joint trajectory of a checked segment at the execution rate.

@@ -346,6 +346,26 @@ def test_contact_refinement_onto_the_face_the_palm_faces():
     assert refine_onto_face(T, _cloud(S)) is None
 
 
+def test_contact_refinement_takes_the_first_surface_the_palm_meets():
+    """The palm of the test above, refined with ``first_hit``: of the cloud points near its
+    normal line it takes the least deep one, the side it meets first, never the top face's
+    points centimetres further in; on a clean face both rules find the face."""
+    T_box = make_transform(p=[0.4, 0.0, 0.125])
+    size = np.array([0.08, 0.07, 0.06])
+    rng = np.random.default_rng(2)
+    clean = box_surface_points(T_box, size, 0.004)
+    clean = clean[clean[:, 2] > 0.125 - 0.03 + 1e-6]
+    T = make_transform(_frame([1, 0, 0], [0, 0, 1]), [0.43, 0.01, 0.155 - 0.006])
+    assert refine_contact(T, _cloud(clean), first_hit=0.004)[0, 3] == pytest.approx(0.44, abs=1e-9)
+    first, nearest = [], []
+    for k in range(20):
+        noisy = clean + rng.normal(0.0, 0.0025, clean.shape)
+        cloud = CloudState(points=noisy, points_ds=noisy[:100], T_from_root=np.eye(4), root_id=700 + k, surface="table")
+        first.append(refine_contact(T, cloud, surface_radius=0.01, first_hit=0.004)[0, 3] - 0.44)
+        nearest.append(refine_contact(T, cloud, surface_radius=0.01)[0, 3] - 0.44)
+    assert np.max(np.abs(first)) < 0.004 and np.max(np.abs(nearest)) > 0.01
+
+
 def test_interpolation_about_the_object():
     c = np.array([0.4, 0.1, 0.13])
     T_o = make_transform(rotation_about([0, 0, 1], 0.8), [0.05, -0.02, 0.0]) @ make_transform(p=-c) @ \
@@ -446,18 +466,17 @@ def test_preconditions():
         reg.create("precondition", "reorient_region", y_range=[0.1])
 
 
-# ----------------------------------------------------------------- force-regulated grip
+# ----------------------------------------------------------------- guarded press
 
 
-def test_the_grip_moves_a_palm_along_its_normal_only(scene):
-    from rpo_framework.grip import Grip
+def test_the_guarded_press_moves_a_palm_along_its_normal_only(scene):
+    from rpo_framework.grip import GuardedPress
 
     backend, _ = scene(*CASES["grasp_reorient"][:4])
     robot = backend.robot
-    grip = Grip(backend, robot, ("left", "right"), _skill("grasp_reorient", grip_force=20.0).settings,
-                {"left": 0.008, "right": 0.008})
+    guard = GuardedPress(backend, robot, ("left", "right"), _skill("grasp_reorient", guarded_press=True).settings)
     q = np.asarray(robot.home(), float)
-    moved = grip._shift(q, {"left": 0.002, "right": -0.001})
+    moved = guard.shift(q, {"left": 0.002, "right": -0.001})
     for arm, d in (("left", 0.002), ("right", -0.001)):
         sl = robot.arm_slice(arm)
         T0, T1 = robot.fk(arm, q[sl]), robot.fk(arm, moved[sl])
@@ -465,38 +484,24 @@ def test_the_grip_moves_a_palm_along_its_normal_only(scene):
         assert pose_error(T1, T0)[1] < 0.01
 
 
-def test_a_regulated_grip_holds_its_force_where_a_fixed_press_crushes(scene):
-    """Contacts 3 mm inside the faces: the fixed press squeezes far harder than the grip's
-    target; with ``grip_force`` the guarded press stops short of the planned depth and the
-    palms' forces stay near the target through the lift and carry. (Whether the object then
-    stays put in the grip is the benchmark's question: docs/architecture.md.)"""
+@pytest.mark.parametrize("error_mm", [-2.0, 2.0])
+def test_the_guarded_press_finds_the_faces_of_contacts_proposed_off_them(scene, error_mm):
+    """Contacts proposed 2 mm inside the faces (-) or in front of them (+), unrefined: the
+    palms find each face by touch, press the planned depth from there, and the
+    grasp-reorient succeeds; the offset they report is the proposal's error."""
     size, xy, yaw, rpy, seed = CASES["grasp_reorient"]
-    forces = {}
-    for grip in (0.0, 25.0):
-        backend, cloud = scene(size, xy, yaw, rpy)
-        skill = _skill("grasp_reorient", grip_force=grip, refine_contacts=False)
-        params, _ = _first_feasible(skill, backend, cloud, seed)
-        params = SkillParams(T_o=params.T_o, T_pc={a: along_normal(T, -0.003) for a, T in params.T_pc.items()},
-                             target_surface=params.target_surface)
-        feas = skill.feasible(params, cloud, backend)
-        assert feas.ok, feas.reason
-        read = []
-        execute = backend.execute
-
-        def logged(traj, execute=execute, backend=backend, read=read):
-            res = execute(traj)
-            if traj.label.endswith((":lift", ":carry")):
-                read.append(backend.contact_force("palm_left", "object"))
-            return res
-
-        backend.execute = logged
-        res = skill.execute(params, cloud, backend, feas)
-        forces[grip] = float(np.median(read))
-        if grip:
-            g = res.info["grip"]
-            assert g["target_N"] == 25.0 and g["offset_mm"]["left"] < 0  # short of the planned press
-            assert len(g["forces_N"]["left"]) > 10
-            assert 12.5 <= forces[grip] <= 50.0, forces
-        else:
-            assert "grip" not in res.info
-    assert forces[0.0] > 2 * forces[25.0], forces
+    backend, cloud = scene(size, xy, yaw, rpy)
+    skill = _skill("grasp_reorient", guarded_press=True, refine_contacts=False)
+    params, _ = _first_feasible(skill, backend, cloud, seed)
+    params = SkillParams(T_o=params.T_o, T_pc={a: along_normal(T, error_mm / 1000) for a, T in params.T_pc.items()},
+                         target_surface=params.target_surface)
+    feas = skill.feasible(params, cloud, backend)
+    assert feas.ok, feas.reason
+    before = backend.object_pose()
+    res = skill.execute(params, cloud, backend, feas)
+    g = res.info["guarded_press"]
+    assert set(g["touch_N"]) == {"left", "right"} and min(g["touch_N"].values()) >= 0.3
+    # the two palms meet the object together: their mean offset is the proposal's error
+    assert np.mean(list(g["offset_mm"].values())) == pytest.approx(error_mm, abs=0.6), g
+    cm, deg = pose_error(backend.object_pose(), params.T_o @ before)
+    assert res.ok and res.contact_kept and cm <= 3.0 and deg <= 20.0, res.reason
