@@ -60,8 +60,11 @@ def main() -> None:
     ap.add_argument("--press-depth", default="", help="comma-separated press_depth values (m) to execute with")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a skill setting (YAML value), e.g. --set guarded_press=true; repeatable")
+    ap.add_argument("--sampler-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a sampler setting (YAML value), e.g. --sampler-set level_deg=3; repeatable")
     args = ap.parse_args()
     extra = {k: yaml.safe_load(v) for k, _, v in (item.partition("=") for item in args.set)}
+    sampler_extra = {k: yaml.safe_load(v) for k, _, v in (item.partition("=") for item in args.sampler_set)}
     reg = get_registry()
     depths = [float(x) for x in args.press_depth.split(",") if x] or [None]
     settings = [(noise, d) for noise in ((False,) if args.no_noise else (False, True)) for d in depths]
@@ -69,7 +72,7 @@ def main() -> None:
     for k, p in enumerate(problems(args.skill, objects=args.objects, poses=2, seed=args.seed)):
         for noise, depth in settings:
             skill = reg.create("skill", args.skill, **extra, **({} if depth is None else {"press_depth": depth}))
-            sampler = reg.create("sampler", args.sampler)
+            sampler = reg.create("sampler", args.sampler, **sampler_extra)
             task = single_skill_task(args.skill, p.size, p.start, sampler=args.sampler)
             task["perception"] = {"width": 320, "height": 240, "noise": {"enabled": noise}}
             with skill_scene(task, seed=p.backend_seed, registry=reg, root_id=k + 1) as sc:

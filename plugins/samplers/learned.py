@@ -103,6 +103,12 @@ class CVAESettings(PluginSettings):
     align_max_deg: float = Field(45.0, gt=0.0, le=180.0, description="largest such turn, deg")
     align_max_distance: float = Field(
         0.01, gt=0.0, description="m, the face point must lie this close to the palm's normal line")
+    level_deg: float = Field(3.0, ge=0.0, lt=90.0, description=(
+        "deg: an aligned palm whose normal is within this of vertical is turned to exactly vertical (every "
+        "support is horizontal, so a face within the cloud's tilt error of level is taken as parallel to it); "
+        "0: off"))
+    plumb: StrictBool = Field(False, description=(
+        "with level_deg: a palm whose normal is within level_deg of horizontal is turned to exactly horizontal"))
 
     @field_validator("checkpoints", mode="before")
     @classmethod
@@ -375,6 +381,8 @@ class _CVAESampler(Sampler):
         T_pc = contact_from_centred(chosen, c)  # (n, A, 4, 4)
         if self.settings["align_contacts"]:
             T_pc = self._align_contacts(T_pc, cloud)
+        if self.settings["level_deg"] > 0:
+            T_pc = self._level_contacts(T_pc)
         return picks, T_pc
 
     def _subgoals(self, out: dict[str, np.ndarray], points: np.ndarray, c: np.ndarray, cloud: CloudState,
@@ -457,6 +465,23 @@ class _CVAESampler(Sampler):
         n = normals[idx[rows, best]]
         for i in np.flatnonzero(ok):
             flat[i, :3, :3] = rotation_between(y[i], n[i]) @ flat[i, :3, :3]
+        return flat.reshape(T_pc.shape)
+
+    def _level_contacts(self, T_pc: np.ndarray) -> np.ndarray:
+        """Turn each palm of ``T_pc`` (n, A, 4, 4) whose normal is within ``level_deg`` of
+        vertical to exactly vertical, about its contact point (see that setting)."""
+        flat = T_pc.reshape(-1, 4, 4).copy()
+        up = flat[:, 2, 1]  # the palm normal's z (world): +-1 on a horizontal face, 0 on a vertical one
+        lim = np.radians(float(self.settings["level_deg"]))
+        for i in range(len(flat)):
+            y = flat[i, :3, 1]
+            if abs(up[i]) >= np.cos(lim):
+                target = np.array([0.0, 0.0, np.sign(up[i])])
+            elif self.settings["plumb"] and abs(up[i]) <= np.sin(lim):
+                target = np.array([y[0], y[1], 0.0]) / np.linalg.norm(y[:2])
+            else:
+                continue
+            flat[i, :3, :3] = rotation_between(y, target) @ flat[i, :3, :3]
         return flat.reshape(T_pc.shape)
 
     # ----------------------------------------------------------------------- subgoals

@@ -380,6 +380,26 @@ def test_contacts_align_only_to_faces_within_the_limit(trained_models):
     np.testing.assert_allclose(sampler._align_contacts(palm(30)[None, None], cloud)[0, 0], palm(30))
 
 
+def test_level_palms_are_turned_exactly_level(trained_models):
+    """With ``level_deg``, a palm within that of vertical (aligned onto a top face the noise
+    tilted) is turned to face exactly down about its contact; one further off is left."""
+    from rpo_framework.robot import palm_frame
+
+    _, cloud = observed()
+    sampler = GATCVAESampler(checkpoints=trained_models, level_deg=3.0)
+    p = cloud.points.mean(axis=0)
+
+    def palm(deg):
+        a = np.radians(deg)
+        return make_transform(palm_frame(np.array([0.0, np.sin(a), np.cos(a)]), np.array([1.0, 0.0, 0.0])), p)
+
+    level = sampler._level_contacts(palm(2.0)[None, None])[0, 0]
+    np.testing.assert_allclose(level[:3, 1], [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(level[:3, 3], p)
+    np.testing.assert_allclose(level[:3, :3] @ level[:3, :3].T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(sampler._level_contacts(palm(5.0)[None, None])[0, 0], palm(5.0))
+
+
 def test_two_palm_proposals_squeeze_antipodally(trained_models):
     from rpo_framework.skills_base import antipodal_angles
 
