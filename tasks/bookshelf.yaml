@@ -35,7 +35,14 @@ skeleton:
 # models/joint_mask/ (cuboids up to 17 cm). 10-seed sweep (rpo run tasks/bookshelf.yaml
 # --seed S, S = 0-9; python benchmarks/task_sweep.py tasks/bookshelf.yaml runs them all, two
 # at a time):
-#   gat_cvae, 2026-12-25 with the contact refinement of this version: 8 of 10 succeed (all
+#   gat_cvae, 2026-12-25 at this version (first-hit contact refinement, level palms): 7 of
+#     10 succeed (all but seeds 1, 3, 4: a pick-place onto the shelf dropped the book; a
+#     pull 41 deg off its yaw, then a grasp-reorient that lost the book; a grasp-reorient
+#     that set it down 4.5 cm off), plans found for all ten (21 s median, max 81 s), 12
+#     replans in all (benchmarks/results/task-sweep-2026-12-25-bookshelf-v3f).
+#   heuristic, 2026-12-25 at this version: 3 of 10 (seeds 7 and 9 succeed), plans found for
+#     all ten (9 s median) (benchmarks/results/task-sweep-2026-12-25-bookshelf-v3f-heuristic).
+#   gat_cvae, 2026-12-25 with the contact refinement before: 8 of 10 succeed (all
 #     but seeds 0 and 6; the book ends 2.3 and 3.8 cm / 90 deg off its goal), plans found for
 #     all ten (12 s median, max 29 s), final errors <= 2.2 cm / 0.4 deg, 11 replans in all
 #     (benchmarks/results/task-sweep-2026-12-25-bookshelf-v3d-nofaces; with
@@ -53,8 +60,9 @@ skeleton:
 #     median; its pulls of the 16 cm book miss their yaw by 33-108 deg and its pick-places
 #     drop the book.
 # This is below the 9 of 10 the learned-sampler issue asks for; what is left is the
-# executions: pulls of the 16 cm book that miss its yaw, and pick-places onto the shelf
-# that leave the book a quarter turn off.
+# executions: pulls of the 16 cm book that miss its yaw, grasp-reorients and pick-places
+# that let the book slide or drop. Sweeps of the same code spread by 2-3 of 10 (8, 7, 5 of
+# 10 at three nearby versions).
 # The task runs the default planner seed, 0.
 preconditions:
   grasp_reorient: [{name: reorient_region, settings: {x_range: [0.34, 0.46]}}]
