@@ -29,12 +29,12 @@ frame transform of the object) is realised by moving every palm in contact by th
 6. **retract** (execution only): back to the home configuration (a transit again).
 
 Contact refinement (paper appendix): before anything else each ``T_pc`` is moved along its
-normal onto the cloud, orientation unchanged (:func:`refine_contact`, the rule of
-:func:`rpo_framework.geometry.nearest_along_ray`): to the dense-cloud point nearest that
-line, at the median depth of the cloud points within ``refine_surface_radius`` of the line,
-so that depth noise does not put the contact off the face. With ``refine_on_faces`` (off by
-default) a cloud with planar faces is refined onto the face the palm faces instead
-(:func:`refine_onto_face`).
+normal onto the cloud, orientation unchanged (:func:`refine_contact`): to the first
+surface the palm meets along that line (the least deep dense-cloud point within
+``refine_first_hit`` of it), at the median depth of the cloud points within
+``refine_surface_radius`` of the line, so that depth noise does not put the contact off the
+face. With ``refine_on_faces`` (off by default) a cloud with planar faces is refined onto
+the face the palm faces instead (:func:`refine_onto_face`).
 
 ``feasible`` runs the two-stage FeasibleMotion of :mod:`rpo_framework.feasibility` on the
 sparse Cartesian motion (a :class:`~rpo_framework.motion.CartesianMotion`, waypoints
@@ -46,7 +46,9 @@ palms: nothing attaches or teleports it, so when the palms slip, the object slip
 Execution then measures the achieved transform ``T_achieved = T_after @ inv(T_before)``,
 its error to the request (distance of the object frame and geodesic angle between the
 reached pose and ``T_o @ T_before``) and whether every palm kept touching the object
-during the manipulation (``backend.contacts``, every ``monitor_dt``).
+during the manipulation (``backend.contacts``, every ``monitor_dt``). With
+``guarded_press`` (off by default) the approach and press find each face by touch and the
+later phases follow with the offsets found (:class:`rpo_framework.grip.GuardedPress`).
 
 Contact poses ``T_pc`` are world poses of the tip frames ``yumi_tip_*``: ``T_pc[:3, 1]`` is
 the outward normal of the touched face (the pad presses along ``-y``) and ``T_pc[:3, 2]``

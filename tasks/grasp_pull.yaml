@@ -10,6 +10,11 @@
 # trained on the v3 data), at the paper's prior N(0, I). 10-seed sweep on 2026-12-24
 # (rpo run tasks/grasp_pull.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
 # tasks/grasp_pull.yaml runs them all, two at a time):
+#   2026-12-25 at this version (first-hit contact refinement, level palms;
+#   benchmarks/results/task-sweep-2026-12-25-three-v3f*): gat_cvae 9 of 10 (seed 7: the
+#   grasp-reorient set the box down 90 deg off), plans in 3.7 s median (max 5.2);
+#   heuristic 8 of 10 (seeds 3 and 6), 1.2 s median (max 4.4).
+#   On 2026-12-24:
 #   gat_cvae: 10 of 10 succeed, plans in 3.6 s median (max 5.1), final errors <= 0.5 cm /
 #     4 deg, one replan (re-swept after the learned sampler gained the unseen support face,
 #     face-only palm alignment and antipodal squeezes; before them 9 of 10: seed 2's

@@ -14,6 +14,10 @@
 # trained on the v3 data), at the paper's prior N(0, I). 10-seed sweep on 2026-12-24
 # (rpo run tasks/pull_grasp_pull.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
 # tasks/pull_grasp_pull.yaml runs them all, two at a time):
+#   2026-12-25 at this version (first-hit contact refinement, level palms;
+#   benchmarks/results/task-sweep-2026-12-25-three-v3f*): gat_cvae 10 of 10, plans in 4.7 s
+#   median (max 7.2), one replan; heuristic 10 of 10, 3.0 s median (max 9.9), five replans.
+#   On 2026-12-24:
 #   gat_cvae: 10 of 10 succeed, plans in 6.4 s median (max 7.6), final errors <= 0.8 cm /
 #     10 deg, one replan (re-swept after the learned sampler gained the unseen support face,
 #     face-only palm alignment and antipodal squeezes; before them, 10 of 10 in 3.9 s
