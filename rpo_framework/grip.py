@@ -84,11 +84,10 @@ class GuardedPress:
     def press(self, q: np.ndarray, label: str) -> None:
         """Search for each face by touch from ``guard_margin`` short of the proposed contact
         (row 0 of the planned press ``q``), then press the planned depth from there."""
-        step, n_max = float(self.s["guard_step"]), None
+        step = float(self.s["guard_step"])
         d = {a: -self.margin for a in self.arms}
-        n_max = int(np.ceil(2 * self.margin / step - 1e-9))
         row = self.shift(q[0], d)
-        for _ in range(n_max):
+        for _ in range(int(np.ceil(2 * self.margin / step - 1e-9))):
             searching = [a for a in self.arms if a not in self.touched]
             if not searching:
                 break
@@ -103,10 +102,6 @@ class GuardedPress:
                     self.touched[a] = round(f, 3)
         self.offset = dict(d)  # an arm that never touched presses from guard_margin past the proposal
         self._run([row] + [self.shift(r, self.offset) for r in q], label)
-
-    def follow(self, q: np.ndarray, label: str) -> None:
-        """A planned phase with the found offsets."""
-        self._run([self.shift(row, self.offset) for row in q], label)
 
     def info(self) -> dict[str, Any]:
         return {"offset_mm": {a: round(1000.0 * v, 2) for a, v in self.offset.items()},
