@@ -346,8 +346,9 @@ class SapienBackend(SceneBackend):
         return sum(1 for _ in self._contact_points(a, b))
 
     def _contact_force(self, a: str, b: str) -> float:
-        # a point's impulse over the step is its force times the step
-        return float(sum(np.linalg.norm(p.impulse) for p in self._contact_points(a, b)) / self.time_step)
+        # a point's impulse over the step is its force times the step; its normal part is the
+        # normal force (pybullet's contact normal force; friction is not counted)
+        return float(sum(abs(np.dot(p.impulse, p.normal)) for p in self._contact_points(a, b)) / self.time_step)
 
     # ------------------------------------------------------------------ cameras
 
