@@ -82,6 +82,8 @@ def main(argv=None) -> int:
                     help="print each skill's N most common rejection reasons")
     ap.add_argument("--skill-set", dest="skill_settings", action="append", default=[], metavar="SKILL.KEY=VALUE",
                     help="a skill setting (YAML value), e.g. --skill-set grasp_reorient.lift_height=0.1; repeatable")
+    ap.add_argument("--sampler-set", dest="sampler_settings", action="append", default=[], metavar="KEY=VALUE",
+                    help="an oracle setting (YAML value), e.g. --sampler-set carry_check=4; repeatable")
     a = ap.parse_args(argv)
 
     from rpo_framework.interfaces import CloudState, SampleContext
@@ -103,7 +105,11 @@ def main(argv=None) -> int:
         skill_objs = {s: reg.create("skill", s, **overrides.get(s, {})) for s in skills}
     except RpoError as exc:
         raise SystemExit(f"--skill-set: {exc}") from None
-    sampler = reg.create("sampler", "oracle")
+    sampler_overrides = apply_overrides({}, a.sampler_settings)
+    try:
+        sampler = reg.create("sampler", "oracle", **sampler_overrides)
+    except RpoError as exc:
+        raise SystemExit(f"--sampler-set: {exc}") from None
     rng = np.random.default_rng(a.seed)
     stats = {s: {"samples": 0, "feasible": 0, "exec": 0, "ok": 0, "contact": 0, "cm": [], "deg": [],
                  "t_check": [], "t_exec": [], "modes": {}, "kinds": {},
@@ -111,7 +117,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     print(f"{a.cuboids} cuboids (sides {a.size_min:.2f}-{a.size_max:.2f} m) x {a.poses} start poses, "
           f"{a.samples} oracle samples per skill, backend {a.backend}"
-          + (f", skill settings {overrides}" if overrides else ""))
+          + (f", skill settings {overrides}" if overrides else "")
+          + (f", oracle settings {sampler_overrides}" if sampler_overrides else ""))
     for i in range(a.cuboids):
         size = rng.uniform(a.size_min, a.size_max, 3)
         for j in range(a.poses):

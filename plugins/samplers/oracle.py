@@ -39,8 +39,12 @@ Per skill (``n`` independent proposals per call):
   (``palm_clearance``) at the start and at the goal and, when the context has a backend
   (``reach_check``), whose tip pose the arm reaches collision-free by IK at both ends (the
   original system tried its 24 angles the same way, filtered by collision and motion
-  checks). ``front_max_deg`` (default 180: off) may still restrict the fronts to a cone
-  about ``front_axis``.
+  checks). With a reach check, ``carry_check`` poses along the skill's own carry (its
+  ``object_keyframes``) follow: each palm's IK is seeded from the pose before, and an
+  angle whose arm finds no solution or moves a joint more than ``carry_jump`` between two
+  of them is dropped (the wrist cannot turn the palm through the carry that way; the
+  arm's path is still FeasibleMotion's to decide). ``front_max_deg`` (default 180: off)
+  may still restrict the fronts to a cone about ``front_axis``.
 * ``pick_place``: the same grasp (offsets up to ``pick_inset``) keeping the face that is
   down, a random yaw, and a position on the target surface (``context.target_surface``),
   or on the same surface within ``pick_radius`` of where it is, in ``pick_region``.
@@ -61,6 +65,7 @@ from pydantic import Field
 from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
+from rpo_framework.motion.keyframes import object_frame_path
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
 from rpo_framework.robot import in_plane_fronts, palm_frame, palms_clear
 from rpo_framework.settings import PluginSettings
@@ -82,6 +87,12 @@ class OracleSettings(PluginSettings):
     palm_angles: int = Field(24, description="grasps: in-plane palm angles tried, equal steps of the full circle")
     reach_check: bool = Field(
         True, description="grasps: keep angles whose tip poses the arm reaches (IK, collisions)")
+    carry_check: int = Field(
+        6, ge=0, description="grasps with a reach check: also follow each palm through this many poses of the "
+                             "skill's carry (both ends included) by IK seeded from the last (0: the start and goal "
+                             "only; benchmarks/skills.py: grasp-reorient feasible 31.3 % of proposals with 6 and "
+                             "attempts 120, 16.4 % with 0 and attempts 60)")
+    carry_jump: float = Field(1.2, gt=0.0, description="rad: largest joint change between two of those poses")
     grasp_inset: float = Field(
         0.7, description="the same for grasp-reorient contacts (drawn until the palms clear the surface)")
     pick_inset: float = Field(0.35, description="the same for pick-place contacts")
@@ -104,7 +115,8 @@ class OracleSettings(PluginSettings):
     pick_radius: float = Field(0.12, description="m, pick-place goals on the same surface: at most this far")
     workspace: list[list[float]] = Field([[0.22, 0.55], [-0.35, 0.35]],
                                          description="x and y ranges where subgoals may put the object")
-    attempts: int = 60
+    attempts: int = Field(120, description="draws of a subgoal and contacts before a proposal is given up "
+                                           "(grasps: until the palms clear and reach)")
 
 
 class _Box:
@@ -288,7 +300,7 @@ class OracleSampler(Sampler):
                 T_o = self._grasp_subgoal(box, axis, turn, reorient, surf_to, rng, here != target)
                 if T_o is None:
                     continue
-            params = self._grasp_contacts(box, axis, T_o, cloud, surf_from, surf_to, rng, reorient, ctx)
+            params = self._grasp_contacts(box, axis, T_o, cloud, surf_from, surf_to, rng, reorient, ctx, skill)
             if params is not None:
                 if reorient:
                     params.info["turn"] = turn if ctx.fixed_subgoal is None else "fixed"
@@ -339,13 +351,14 @@ class OracleSampler(Sampler):
         return make_transform(R_rel, c_new - R_rel @ box.center)
 
     def _grasp_contacts(self, box: _Box, axis: int, T_o: np.ndarray, cloud: CloudState, surf_from, surf_to,
-                        rng, reorient: bool, ctx: SampleContext) -> SkillParams | None:
+                        rng, reorient: bool, ctx: SampleContext, skill: Skill | None = None) -> SkillParams | None:
         s = self.settings
         n_plus = box.R[:, axis]
         left_sign = 1.0 if n_plus[1] >= 0 else -1.0
         others = tuple(a for a in range(3) if a != axis)
         u, v = box.R[:, others[0]], box.R[:, others[1]]
         k = s["grasp_inset" if reorient else "pick_inset"]
+        carry = self._carry(skill, T_o, cloud, ctx) if s["carry_check"] else None
         # antipodal: both contacts on one line along the grasp axis
         off = (rng.uniform(-k, k, 2) * box.half[list(others)]) @ np.stack([u, v])
         points = {"left": box.face(axis, left_sign)[1] + off, "right": box.face(axis, -left_sign)[1] + off}
@@ -353,7 +366,7 @@ class OracleSampler(Sampler):
         for arm, sg in (("left", left_sign), ("right", -left_sign)):
             n = sg * n_plus
             poses = self._palm_poses(n, u, v, points[arm], T_o, surf_from, surf_to, rng)
-            T = self._reachable(poses, arm, T_o, ctx)
+            T = self._reachable(poses, arm, T_o, ctx, carry)
             if T is None:
                 return None
             T_pc[arm] = T
@@ -374,10 +387,28 @@ class OracleSampler(Sampler):
             self.rejections["palm clearance at the start or the goal"] += 1
         return [make_transform(palm_frame(n, fronts[i]), p) for i in np.flatnonzero(ok)]
 
-    def _reachable(self, poses: list[np.ndarray], arm: str, T_o: np.ndarray, ctx: SampleContext) -> np.ndarray | None:
+    def _carry(self, skill: Skill | None, T_o: np.ndarray, cloud: CloudState, ctx: SampleContext) -> np.ndarray | None:
+        """``carry_check`` object transforms along the skill's carried keyframe (evenly
+        spaced, both ends included), or ``None`` when the skill carries nothing."""
+        keyframes = getattr(skill, "object_keyframes", None)
+        if keyframes is None or ctx.backend is None:
+            return None
+        kf = keyframes(T_o, cloud, ctx.backend)
+        if isinstance(kf, str):
+            return None
+        center = cloud.points.mean(axis=0)
+        for _label, K_a, K_b, carried in kf:
+            if carried:
+                return object_frame_path(K_a, K_b, center, np.linspace(0.0, 1.0, int(self.settings["carry_check"])))
+        return None
+
+    def _reachable(self, poses: list[np.ndarray], arm: str, T_o: np.ndarray, ctx: SampleContext,
+                   carry: np.ndarray | None = None) -> np.ndarray | None:
         """The first tip pose the arm reaches collision-free at the start and after ``T_o``
         (IK with the other arm at home; without a backend, or with ``reach_check`` off, the
-        first pose)."""
+        first pose) and, given ``carry`` (object transforms along the carry), through the
+        carry: IK at each of them seeded from the one before, no joint moving more than
+        ``carry_jump`` between two."""
         if not poses:
             return None
         backend = ctx.backend
@@ -386,22 +417,40 @@ class OracleSampler(Sampler):
         robot = backend.robot
         home = np.asarray(robot.home(), float)
         sl = robot.arm_slice(arm)
-        why = "no IK at the start or the goal"
+        # the furthest stage any pose reached names the rejection
+        stages = ["no IK at the start or the goal", "the arm collides at the start or the goal",
+                  "the palm cannot follow the carry"]
+        worst = 0
         for T in poses:
-            ok = True
-            for target in (T, T_o @ T):
-                q = robot.ik(arm, target, seed=home[sl])
-                if q is None:
-                    ok = False
-                    break
-                full = home.copy()
-                full[sl] = q
-                if robot.in_collision(full, check_object=False):
-                    ok, why = False, "the arm collides at the start or the goal"
-                    break
-            if ok:
+            stage = self._reach_stage(robot, arm, sl, home, T, T_o, carry)
+            if stage is None:
                 return T
+            worst = max(worst, stage)
+        why = stages[worst]
         self.rejections[f"reach: {why}"] += 1
+        return None
+
+    def _reach_stage(self, robot, arm: str, sl: slice, home: np.ndarray, T: np.ndarray, T_o: np.ndarray,
+                     carry: np.ndarray | None) -> int | None:
+        """``None`` when the arm reaches tip pose ``T`` (and ``T_o @ T``) collision-free and
+        follows it through ``carry``; else the stage that failed (0: IK, 1: collision, 2: carry)."""
+        sols = []
+        for target in (T, T_o @ T):
+            q = robot.ik(arm, target, seed=home[sl])
+            if q is None:
+                return 0
+            full = home.copy()
+            full[sl] = q
+            if robot.in_collision(full, check_object=False):
+                return 1
+            sols.append(q)
+        if carry is not None:
+            q_prev = sols[0]
+            for K in carry:
+                q = robot.ik(arm, K @ T, seed=q_prev)
+                if q is None or np.max(np.abs(q - q_prev)) > self.settings["carry_jump"]:
+                    return 2
+                q_prev = q
         return None
 
 

@@ -102,3 +102,40 @@ def test_with_a_backend_every_palm_is_reachable_at_start_and_goal(backend):
     unreachable = sum(robot.ik(a, p.T_o @ T, seed=home[robot.arm_slice(a)]) is None
                       for p in loose for a, T in p.T_pc.items())
     assert unreachable > 0
+
+
+def test_the_carry_check_keeps_palms_the_arm_follows_through_the_turn(backend):
+    from rpo_framework.motion.keyframes import object_frame_path
+    from rpo_framework.registry import get_registry
+
+    skill = get_registry().create("skill", "grasp_reorient")
+    obs = backend.observe()
+    cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
+                       root_id=5, surface="table")
+
+    def context():
+        return SampleContext(step=0, last=False, rng=np.random.default_rng(4), surfaces=backend.surfaces(),
+                             surface_points=obs.surface_points, backend=backend)
+
+    sampler = OracleSampler(carry_check=4, flip_prob=0.0, keep_prob=0.0)
+    out = sampler.sample(cloud, skill, context(), 6)
+    assert len(out) >= 3
+    robot = backend.robot
+    home = np.asarray(robot.home(), float)
+    center = cloud.points.mean(axis=0)
+    for p in out:
+        carried = [(a, b) for _, a, b, moving in skill.object_keyframes(p.T_o, cloud, backend) if moving]
+        assert len(carried) == 1
+        Ks = object_frame_path(*carried[0], center, np.linspace(0.0, 1.0, 4))
+        np.testing.assert_allclose(Ks[-1][:3, :3], p.T_o[:3, :3], atol=1e-9)  # the carry ends turned
+        for arm, T in p.T_pc.items():
+            sl = robot.arm_slice(arm)
+            q_prev = robot.ik(arm, T, seed=home[sl])
+            for K in Ks:  # the arm follows the palm through the turn without a branch switch
+                q = robot.ik(arm, K @ T, seed=q_prev)
+                assert q is not None and np.max(np.abs(q - q_prev)) <= sampler.settings["carry_jump"]
+                q_prev = q
+    # a bound no turn can meet: every palm is rejected for the carry, and the reason is counted
+    strict = OracleSampler(carry_check=4, carry_jump=1e-6, flip_prob=0.0, keep_prob=0.0, attempts=5)
+    assert strict.sample(cloud, skill, context(), 2) == []
+    assert strict.rejections["reach: the palm cannot follow the carry"] > 0
