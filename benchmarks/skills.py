@@ -23,6 +23,7 @@ IK solution" is counted as one reason).
     python benchmarks/skills.py --executions 0 --reasons 8   # feasible shares and why the rest fail
     python benchmarks/skills.py --cuboids 5 --poses 2 --skills pull_right,grasp_reorient
     python benchmarks/skills.py --skill-set "grasp_reorient.carry_offsets=[[0,0,0],[0,0.1,0]]"
+    python benchmarks/skills.py --skills grasp_reorient --sampler-set carry_check=0   # oracle settings
 """
 
 from __future__ import annotations
