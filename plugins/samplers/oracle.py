@@ -39,12 +39,17 @@ Per skill (``n`` independent proposals per call):
   (``palm_clearance``) at the start and at the goal and, when the context has a backend
   (``reach_check``), whose tip pose the arm reaches collision-free by IK at both ends (the
   original system tried its 24 angles the same way, filtered by collision and motion
-  checks). With a reach check, ``carry_check`` poses along the skill's own carry (its
-  ``object_keyframes``) follow: each palm's IK is seeded from the pose before, and an
-  angle whose arm finds no solution or moves a joint more than ``carry_jump`` between two
-  of them is dropped (the wrist cannot turn the palm through the carry that way; the
-  arm's path is still FeasibleMotion's to decide). ``front_max_deg`` (default 180: off)
-  may still restrict the fronts to a cone about ``front_axis``.
+  checks). With a reach check, the angles are also tried through ``carry_check`` poses of
+  the skill's own carry (its ``object_keyframes``), each palm's IK seeded from the pose
+  before: the first angle whose arm follows them, no joint moving more than
+  ``carry_jump`` between two, is taken; when none does, the first angle reached at both
+  ends (``carry_fallback``; off, the contacts are redrawn). The check only orders the
+  angles: on the skills benchmark's scenes it turned down more than half of the palms
+  FeasibleMotion accepts (their carry is tracked from another IK branch), so as a filter
+  it would narrow the data. A flip whose contacts fail in every draw (the palms cannot
+  clear the surface or reach a half turn of this object) becomes a quarter turn or a keep,
+  in their ratio (``flip_fallback``). ``front_max_deg`` (default 180: off) may still
+  restrict the fronts to a cone about ``front_axis``.
 * ``pick_place``: the same grasp (offsets up to ``pick_inset``) keeping the face that is
   down, a random yaw, and a position on the target surface (``context.target_surface``),
   or on the same surface within ``pick_radius`` of where it is, in ``pick_region``.
@@ -56,6 +61,7 @@ on the support surface.
 
 from __future__ import annotations
 
+import itertools
 from collections import Counter
 from typing import Any
 
@@ -65,8 +71,9 @@ from pydantic import Field
 from rpo_framework import hookimpl
 from rpo_framework.errors import RpoError
 from rpo_framework.geometry import make_transform, oriented_bounding_box, rotation_about, rotation_between, transform_points
-from rpo_framework.motion.keyframes import object_frame_path
 from rpo_framework.interfaces import CloudState, SampleContext, Sampler, Skill, SkillParams
+from rpo_framework.kinematics import ik_candidates
+from rpo_framework.motion.keyframes import object_frame_path
 from rpo_framework.robot import in_plane_fronts, palm_frame, palms_clear
 from rpo_framework.settings import PluginSettings
 
@@ -84,15 +91,22 @@ class OracleSettings(PluginSettings):
         0.0, description="grasp axis choice weighted by |axis . y|^power (0: either side axis)")
     flip_prob: float = Field(0.15, description="grasp-reorient: share of 180 degree flips among the turns")
     keep_prob: float = Field(0.05, description="grasp-reorient: share of turns that keep the face that is down")
+    flip_fallback: bool = Field(True, description="grasp-reorient: a flip whose contacts fail in every draw (the "
+                                                  "palms cannot clear or reach a half turn of this object) is "
+                                                  "proposed as another kind of turn instead of none")
     palm_angles: int = Field(24, description="grasps: in-plane palm angles tried, equal steps of the full circle")
     reach_check: bool = Field(
         True, description="grasps: keep angles whose tip poses the arm reaches (IK, collisions)")
     carry_check: int = Field(
-        6, ge=0, description="grasps with a reach check: also follow each palm through this many poses of the "
-                             "skill's carry (both ends included) by IK seeded from the last (0: the start and goal "
-                             "only; benchmarks/skills.py: grasp-reorient feasible 31.3 % of proposals with 6 and "
-                             "attempts 120, 16.4 % with 0 and attempts 60)")
+        6, ge=0, description="grasps with a reach check: prefer palm angles the arm follows through this many "
+                             "poses of the skill's carry (both ends included) by IK seeded from the last (0: no "
+                             "preference)")
     carry_jump: float = Field(1.2, gt=0.0, description="rad: largest joint change between two of those poses")
+    carry_fallback: bool = Field(True, description="when no angle's palm follows the carry, keep the first one "
+                                                   "reached at both ends (the carry check then only orders the "
+                                                   "angles); off: reject the contacts")
+    carry_starts: int = Field(1, ge=1, description="IK solutions at the contact (nearest the home one first) the "
+                                                   "carry is followed from; one that follows keeps the angle")
     grasp_inset: float = Field(
         0.7, description="the same for grasp-reorient contacts (drawn until the palms clear the surface)")
     pick_inset: float = Field(0.35, description="the same for pick-place contacts")
@@ -115,8 +129,8 @@ class OracleSettings(PluginSettings):
     pick_radius: float = Field(0.12, description="m, pick-place goals on the same surface: at most this far")
     workspace: list[list[float]] = Field([[0.22, 0.55], [-0.35, 0.35]],
                                          description="x and y ranges where subgoals may put the object")
-    attempts: int = Field(120, description="draws of a subgoal and contacts before a proposal is given up "
-                                           "(grasps: until the palms clear and reach)")
+    attempts: int = Field(60, description="draws of a subgoal and contacts before a proposal is given up "
+                                          "(grasps: until the palms clear and reach)")
 
 
 class _Box:
@@ -282,10 +296,25 @@ class OracleSampler(Sampler):
         here = cloud.surface or "table"
         target = ctx.target_surface
         surf_from, surf_to = self._surface(ctx, here), self._surface(ctx, target)
-        up = box.up_axis()
         # the kind of turn is drawn once per proposal, not once per attempt: redrawing it when a
         # turn's contacts fail would favour the turns whose palms clear the surface most easily
         turn = self._turn_kind(rng) if reorient and ctx.fixed_subgoal is None else "none"
+        params = self._grasp_draws(box, cloud, skill, ctx, turn, reorient, surf_from, surf_to, here != target)
+        if params is None and turn == "flip" and s["flip_fallback"]:
+            # no palm pair clears the surface and reaches a half turn of this object: the
+            # kinematics do not allow the flip here, so the proposal is another kind of turn
+            # (drawn in the ratio of keep_prob to the quarter turns)
+            self.rejections["flip: no contacts in any draw, another turn proposed"] += 1
+            turn = self._turn_kind(rng, flips=False)
+            params = self._grasp_draws(box, cloud, skill, ctx, turn, reorient, surf_from, surf_to, here != target)
+        return params
+
+    def _grasp_draws(self, box: _Box, cloud: CloudState, skill: Skill, ctx: SampleContext, turn: str,
+                     reorient: bool, surf_from, surf_to, new_surface: bool) -> SkillParams | None:
+        """Up to ``attempts`` draws of a grasp axis, subgoal (a ``turn``) and contacts; the
+        first whose palms clear and reach, or ``None``."""
+        s, rng = self.settings, ctx.rng
+        up = box.up_axis()
         for _ in range(s["attempts"]):
             if ctx.fixed_subgoal is not None:
                 T_o = np.asarray(ctx.fixed_subgoal, float)
@@ -297,7 +326,7 @@ class OracleSampler(Sampler):
                 horiz = [a for a in range(3) if a != up]
                 w = np.array([abs(box.R[1, a]) for a in horiz]) ** s["grasp_axis_power"] + 1e-3
                 axis = horiz[rng.choice(2, p=w / w.sum())]
-                T_o = self._grasp_subgoal(box, axis, turn, reorient, surf_to, rng, here != target)
+                T_o = self._grasp_subgoal(box, axis, turn, reorient, surf_to, rng, new_surface)
                 if T_o is None:
                     continue
             params = self._grasp_contacts(box, axis, T_o, cloud, surf_from, surf_to, rng, reorient, ctx, skill)
@@ -307,11 +336,13 @@ class OracleSampler(Sampler):
                 return params
         return None
 
-    def _turn_kind(self, rng) -> str:
-        """``"flip"`` (``flip_prob``), ``"keep"`` (``keep_prob``) or ``"quarter"``."""
-        u = rng.uniform()
+    def _turn_kind(self, rng, flips: bool = True) -> str:
+        """``"flip"`` (``flip_prob``), ``"keep"`` (``keep_prob``) or ``"quarter"``; without
+        ``flips``, keep or quarter in the same ratio."""
         s = self.settings
-        return "flip" if u < s["flip_prob"] else "keep" if u < s["flip_prob"] + s["keep_prob"] else "quarter"
+        flip = s["flip_prob"] if flips else 0.0
+        u = rng.uniform() * (1.0 if flips else 1.0 - s["flip_prob"])
+        return "flip" if u < flip else "keep" if u < flip + s["keep_prob"] else "quarter"
 
     def _grasp_subgoal(self, box: _Box, axis: int, turn: str, reorient: bool, surf, rng,
                        new_surface: bool) -> np.ndarray | None:
@@ -420,12 +451,16 @@ class OracleSampler(Sampler):
         # the furthest stage any pose reached names the rejection
         stages = ["no IK at the start or the goal", "the arm collides at the start or the goal",
                   "the palm cannot follow the carry"]
-        worst = 0
+        worst, fallback = 0, None
         for T in poses:
             stage = self._reach_stage(robot, arm, sl, home, T, T_o, carry)
             if stage is None:
                 return T
+            if stage == 2 and fallback is None:
+                fallback = T  # reached at both ends; the carry check found no way through
             worst = max(worst, stage)
+        if fallback is not None and self.settings["carry_fallback"]:
+            return fallback
         why = stages[worst]
         self.rejections[f"reach: {why}"] += 1
         return None
@@ -445,13 +480,24 @@ class OracleSampler(Sampler):
                 return 1
             sols.append(q)
         if carry is not None:
-            q_prev = sols[0]
-            for K in carry:
-                q = robot.ik(arm, K @ T, seed=q_prev)
-                if q is None or np.max(np.abs(q - q_prev)) > self.settings["carry_jump"]:
-                    return 2
-                q_prev = q
+            n = int(self.settings["carry_starts"])
+            # the home-seeded solution, then global ones nearest it
+            starts = itertools.islice(itertools.chain([sols[0]], itertools.islice(
+                ik_candidates(robot, arm, T, sols[0], n), 1, None)), n)
+            if not any(self._follows(robot, arm, T, q0, carry) for q0 in starts):
+                return 2
         return None
+
+    def _follows(self, robot, arm: str, T: np.ndarray, q0: np.ndarray, carry: np.ndarray) -> bool:
+        """Whether IK from ``q0`` (the arm at tip pose ``T``) follows the palm through the
+        object transforms ``carry``, each seeded from the last, within ``carry_jump``."""
+        q_prev = q0
+        for K in carry:
+            q = robot.ik(arm, K @ T, seed=q_prev)
+            if q is None or np.max(np.abs(q - q_prev)) > self.settings["carry_jump"]:
+                return False
+            q_prev = q
+        return True
 
 
 @hookimpl

@@ -104,7 +104,7 @@ def test_with_a_backend_every_palm_is_reachable_at_start_and_goal(backend):
     assert unreachable > 0
 
 
-def test_the_carry_check_keeps_palms_the_arm_follows_through_the_turn(backend):
+def test_the_carry_check_prefers_palms_the_arm_follows_through_the_turn(backend):
     from rpo_framework.motion.keyframes import object_frame_path
     from rpo_framework.registry import get_registry
 
@@ -113,12 +113,13 @@ def test_the_carry_check_keeps_palms_the_arm_follows_through_the_turn(backend):
     cloud = CloudState(points=obs.object_points, points_ds=obs.object_points_ds, T_from_root=np.eye(4),
                        root_id=5, surface="table")
 
-    def context():
-        return SampleContext(step=0, last=False, rng=np.random.default_rng(4), surfaces=backend.surfaces(),
-                             surface_points=obs.surface_points, backend=backend)
+    def draw(n, **settings):
+        c = SampleContext(step=0, last=False, rng=np.random.default_rng(4), surfaces=backend.surfaces(),
+                          surface_points=obs.surface_points, backend=backend)
+        sampler = OracleSampler(flip_prob=0.0, keep_prob=0.0, **settings)
+        return sampler, sampler.sample(cloud, skill, c, n)
 
-    sampler = OracleSampler(carry_check=4, flip_prob=0.0, keep_prob=0.0)
-    out = sampler.sample(cloud, skill, context(), 6)
+    sampler, out = draw(6, carry_check=4, carry_fallback=False)
     assert len(out) >= 3
     robot = backend.robot
     home = np.asarray(robot.home(), float)
@@ -135,7 +136,25 @@ def test_the_carry_check_keeps_palms_the_arm_follows_through_the_turn(backend):
                 q = robot.ik(arm, K @ T, seed=q_prev)
                 assert q is not None and np.max(np.abs(q - q_prev)) <= sampler.settings["carry_jump"]
                 q_prev = q
-    # a bound no turn can meet: every palm is rejected for the carry, and the reason is counted
-    strict = OracleSampler(carry_check=4, carry_jump=1e-6, flip_prob=0.0, keep_prob=0.0, attempts=5)
-    assert strict.sample(cloud, skill, context(), 2) == []
-    assert strict.rejections["reach: the palm cannot follow the carry"] > 0
+    # a bound no turn can meet: without the fallback every palm is rejected, and the reason counted
+    strict, none = draw(2, carry_check=4, carry_jump=1e-6, carry_fallback=False, attempts=5)
+    assert none == [] and strict.rejections["reach: the palm cannot follow the carry"] > 0
+    # with it (the default) the check only orders the angles: the same draws as without a check
+    _, fallback = draw(3, carry_check=4, carry_jump=1e-6)
+    _, unchecked = draw(3, carry_check=0)
+    assert len(fallback) == 3
+    for a, b in zip(fallback, unchecked):
+        for arm in ("left", "right"):
+            np.testing.assert_allclose(a.T_pc[arm], b.T_pc[arm])
+
+
+def test_a_flip_the_palms_cannot_make_is_proposed_as_another_turn():
+    pts = box_cloud(size=(0.07, 0.08, 0.06), yaw=0.3)  # too low for a palm to clear a half turn
+    sampler = OracleSampler(flip_prob=1.0, keep_prob=0.0, flip_fallback=False)
+    assert sampler.sample(state(pts), GRASP, ctx(5), 3) == []
+    sampler = OracleSampler(flip_prob=1.0, keep_prob=0.0)
+    out = sampler.sample(state(pts), GRASP, ctx(5), 3)
+    assert len(out) == 3 and {p.info["turn"] for p in out} == {"quarter"}
+    assert sampler.rejections["flip: no contacts in any draw, another turn proposed"] == 3
+    downs = [p.T_o[:3, :3].T @ [0, 0, -1.0] for p in out]
+    assert all(abs(d[2]) < 0.05 for d in downs)  # a side face ends down
