@@ -389,7 +389,7 @@ class OracleSampler(Sampler):
         others = tuple(a for a in range(3) if a != axis)
         u, v = box.R[:, others[0]], box.R[:, others[1]]
         k = s["grasp_inset" if reorient else "pick_inset"]
-        carry = self._carry(skill, T_o, cloud, ctx) if s["carry_check"] else None
+        carry = self._carry(skill, T_o, cloud, ctx) if s["carry_check"] and s["reach_check"] else None
         # antipodal: both contacts on one line along the grasp axis
         off = (rng.uniform(-k, k, 2) * box.half[list(others)]) @ np.stack([u, v])
         points = {"left": box.face(axis, left_sign)[1] + off, "right": box.face(axis, -left_sign)[1] + off}
@@ -437,9 +437,9 @@ class OracleSampler(Sampler):
                    carry: np.ndarray | None = None) -> np.ndarray | None:
         """The first tip pose the arm reaches collision-free at the start and after ``T_o``
         (IK with the other arm at home; without a backend, or with ``reach_check`` off, the
-        first pose) and, given ``carry`` (object transforms along the carry), through the
-        carry: IK at each of them seeded from the one before, no joint moving more than
-        ``carry_jump`` between two."""
+        first pose). Given ``carry`` (object transforms along the carry), the first of those
+        the arm also follows through the carry (:meth:`_follows`), else, with
+        ``carry_fallback``, the first reached at both ends."""
         if not poses:
             return None
         backend = ctx.backend
