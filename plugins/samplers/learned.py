@@ -89,6 +89,10 @@ class CVAESettings(PluginSettings):
         "on a step with a fixed subgoal, turn each palm about its normal to the nearest of palm_angles in-plane "
         "angles at which it clears the surfaces at the start and after that subgoal, and keep first the decoded "
         "proposals whose palms all clear"))
+    clear_palms: StrictBool = Field(False, description=(
+        "on a lifting step (SE(3) subgoal) without a fixed subgoal, turn each palm about its normal to the nearest "
+        "of palm_angles in-plane angles at which it clears the surfaces at the start and after the proposal's own "
+        "subgoal"))
     antipodal_normal_deg: float = Field(15.0, gt=0.0, le=180.0, description=(
         "two-palm skills: keep only proposals whose palm normals (after alignment) are within this of opposite, as "
         "every squeeze in the data is; 180 with antipodal_line_deg 180: no such filter"))
@@ -253,6 +257,13 @@ class _CVAESampler(Sampler):
             out, picks, T_pc = {k: v[keep] for k, v in out.items()}, picks[keep], T_pc[keep]
         surface = context.target_surface
         subgoals = self._subgoals(out, points, c, cloud, skill, context, surface)
+        if (self.settings["clear_palms"] and context.fixed_subgoal is None
+                and getattr(skill, "subgoal_space", "SE3") == "SE3"):
+            start_z = self._surface_height(context, cloud.surface or surface, None)
+            goal_z = self._surface_height(context, surface, context.surface_points.get(surface))
+            if start_z is not None and goal_z is not None:
+                for i, (T_o, _, _) in enumerate(subgoals):  # T_pc[i:i + 1] is a view: turned in place
+                    self._clear_palms(T_pc[i:i + 1], np.asarray(T_o, float), start_z, goal_z)
         mask_prob = out.get("mask")
         results: list[SkillParams] = []
         for i, (T_o, mask, extra) in enumerate(subgoals):

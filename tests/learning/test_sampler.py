@@ -356,6 +356,28 @@ def test_fixed_subgoal_proposals_that_clear_come_first(trained_models):
     check_valid(props, s.points, ["left", "right"])
 
 
+def test_clear_palms_turns_each_palm_clear_of_the_surface_after_its_own_subgoal(trained_models):
+    from rpo_framework.robot import palms_clear
+
+    s, cloud = observed(size=(0.06, 0.08, 0.12))
+
+    def clear_share(props):
+        ok = [bool(palms_clear(T[:3, 3], T[:3, 1], T[:3, 2][None], p.T_o, TABLE.top_z + 0.005,
+                               TABLE.top_z + 0.005)[0]) for p in props for T in p.T_pc.values()]
+        return np.mean(ok)
+
+    plain = GATCVAESampler(checkpoints=trained_models).sample(cloud, GRASP, context(3), 12)
+    turned = GATCVAESampler(checkpoints=trained_models, clear_palms=True).sample(cloud, GRASP, context(3), 12)
+    assert len(turned) == len(plain) == 12
+    assert clear_share(turned) > clear_share(plain)
+    for a, b in zip(plain, turned):  # the same draws: only the palms turned about their normals
+        np.testing.assert_allclose(a.T_o, b.T_o, atol=1e-9)
+        for arm in GRASP.arms:
+            np.testing.assert_allclose(a.T_pc[arm][:3, 3], b.T_pc[arm][:3, 3], atol=1e-12)
+            np.testing.assert_allclose(a.T_pc[arm][:3, 1], b.T_pc[arm][:3, 1], atol=1e-9)
+    check_valid(turned, s.points, ["left", "right"])
+
+
 def test_contacts_align_only_to_faces_within_the_limit(trained_models):
     """A palm turns onto a face within align_max_deg of its normal, not onto one further
     off, and not onto edge points (their normals are no face's)."""
