@@ -28,12 +28,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
-import yaml
 
+from rpo_framework.errors import RpoError
 from rpo_framework.evaluation.single_step import problems
 from rpo_framework.geometry import invert
 from rpo_framework.registry import get_registry
 from rpo_framework.trial import attempt, single_skill_task, skill_scene
+from rpo_framework.yaml_input import apply_overrides
 
 
 def face_offsets(contacts: dict, before: np.ndarray, size: np.ndarray) -> tuple[dict, list]:
@@ -63,8 +64,10 @@ def main() -> None:
     ap.add_argument("--sampler-set", action="append", default=[], metavar="KEY=VALUE",
                     help="a sampler setting (YAML value), e.g. --sampler-set level_deg=3; repeatable")
     args = ap.parse_args()
-    extra = {k: yaml.safe_load(v) for k, _, v in (item.partition("=") for item in args.set)}
-    sampler_extra = {k: yaml.safe_load(v) for k, _, v in (item.partition("=") for item in args.sampler_set)}
+    try:
+        extra, sampler_extra = apply_overrides({}, args.set), apply_overrides({}, args.sampler_set)
+    except RpoError as exc:
+        raise SystemExit(str(exc)) from None
     reg = get_registry()
     depths = [float(x) for x in args.press_depth.split(",") if x] or [None]
     settings = [(noise, d) for noise in ((False,) if args.no_noise else (False, True)) for d in depths]

@@ -259,8 +259,7 @@ class _CVAESampler(Sampler):
         subgoals = self._subgoals(out, points, c, cloud, skill, context, surface)
         if (self.settings["clear_palms"] and context.fixed_subgoal is None
                 and getattr(skill, "subgoal_space", "SE3") == "SE3"):
-            start_z = self._surface_height(context, cloud.surface or surface, None)
-            goal_z = self._surface_height(context, surface, context.surface_points.get(surface))
+            start_z, goal_z = self._support_heights(cloud, context)
             if start_z is not None and goal_z is not None:
                 for i, (T_o, _, _) in enumerate(subgoals):  # T_pc[i:i + 1] is a view: turned in place
                     self._clear_palms(T_pc[i:i + 1], np.asarray(T_o, float), start_z, goal_z)
@@ -321,9 +320,7 @@ class _CVAESampler(Sampler):
         fixed = np.asarray(context.fixed_subgoal, float)
         order = _nearest_subgoals(subgoal_from_centred(out["T_o"], c), fixed, c, len(T_pc))
         if self.settings["fixed_subgoal_clear_palms"]:
-            start_z = self._surface_height(context, cloud.surface or context.target_surface, None)
-            goal_z = self._surface_height(context, context.target_surface, context.surface_points.get(
-                context.target_surface))
+            start_z, goal_z = self._support_heights(cloud, context)
             if start_z is not None and goal_z is not None:
                 clear = self._clear_palms(T_pc, fixed, start_z, goal_z)
                 order = order[np.argsort(~clear[order], kind="stable")]
@@ -505,6 +502,13 @@ class _CVAESampler(Sampler):
         if target is not None and len(target):
             return float(np.median(target[:, 2]))
         return None
+
+    def _support_heights(self, cloud: CloudState, context: SampleContext) -> tuple[float | None, float | None]:
+        """Top heights of the surface the object rests on now and of the step's target
+        surface (``None`` where unknown): the heights palms must clear at start and goal."""
+        target = context.target_surface
+        return (self._surface_height(context, cloud.surface or target, None),
+                self._surface_height(context, target, context.surface_points.get(target)))
 
     def _geometric_mask(self, T_o, points, context, surface) -> np.ndarray | None:
         top = self._surface_height(context, surface, context.surface_points.get(surface) if surface else None)
