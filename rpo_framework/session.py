@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -141,7 +141,11 @@ class Session:
         plan is found within ``replan_timeout_s`` the old one goes on. A step that misses
         its subgoal (``ExecutionResult.ok`` false) ends the execution, unless replanning is on
         and allowed again: the next step then plans anew from where the object is, and
-        the execution ends only when that finds no plan. When a re-observation sees fewer
+        the execution ends only when that finds no plan. With ``execution.retry_missed`` (the
+        default) that new plan starts at the step that missed (it is tried again from where
+        the object is, with the rest of the skeleton), so a miss of the last step is
+        recovered too; every retry is one of the ``max_replans`` and is recorded in
+        ``replans`` with ``"retry": True``. When a re-observation sees fewer
         than :data:`MIN_SEEN_POINTS` points of the object (it fell off, or out of view) the
         execution stops, recorded in ``replans`` as ``{"lost": True, ...}``. With a ``recorder``
         (:class:`~rpo_framework.recording.ExecutionRecorder`) every step's skill runs on
@@ -154,15 +158,19 @@ class Session:
         while i < len(steps):
             step = steps[i]
             k = offset + i
-            if k > 0 and ex.replan and replans < ex.max_replans:
-                planned = step.cloud_before
-                obs, now = self.observe_root(surface=planned.surface, root_id=replans + 1)
+            retry = missed and ex.retry_missed  # steps[i] is the step that missed
+            if (k > 0 or retry) and ex.replan and replans < ex.max_replans:
+                # a step that missed may still have done part of its motion (turned the object
+                # but left it off the subgoal): where it should have left the object is the
+                # first guess, where it started the second
+                expected = [step.cloud_after, step.cloud_before] if retry else [step.cloud_before]
+                obs, now = self.observe_root(surface=step.cloud_before.surface, root_id=replans + 1)
                 if len(now.points) < MIN_SEEN_POINTS:  # off the table or out of view: nothing to plan from
                     self.replans.append({"before_step": k, "lost": True, "seen_points": int(len(now.points)),
                                          "found": False})
                     break
-                T_corr, cm, deg = cloud_offset(planned.points, now.points)
-                if cm > ex.replan_cm or deg > ex.replan_deg:
+                planned, T_corr, cm, deg = locate(expected, now.points)
+                if retry or cm > ex.replan_cm or deg > ex.replan_deg:
                     replans += 1
                     # what has happened so far, relative to the first observation
                     T_now = T_corr @ planned.T_from_root
@@ -175,7 +183,7 @@ class Session:
                                       surface_points=obs.surface_points, progress=progress)
                     self.replans.append({"before_step": k, "offset_cm": round(cm, 3), "offset_deg": round(deg, 2),
                                          "found": new.found, "planning_time_s": new.stats.planning_time_s,
-                                         "samples": new.stats.samples})
+                                         "samples": new.stats.samples, "retry": bool(retry)})
                     if new.found:  # otherwise go on with the plan as it was
                         steps, offset, i = list(new.steps), k, 0
                         step = steps[0]
@@ -193,7 +201,8 @@ class Session:
             missed = not res.ok
             if missed and not (ex.replan and replans < ex.max_replans):
                 break
-            i += 1
+            if not (missed and ex.retry_missed):
+                i += 1
         return outcomes
 
     def close(self) -> None:
@@ -233,15 +242,38 @@ def replan_count(replans: list[dict] | None) -> int:
     return sum(not r.get("lost") for r in replans or [])
 
 
-def cloud_offset(planned: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, float, float]:
+def cloud_offset(planned: np.ndarray, observed: np.ndarray, fit: bool = False) -> tuple:
     """How far the observed cloud is from the planned one: the rigid correction ``T`` (ICP
     of the planned cloud onto the observed one), the move of the planned centroid under it
-    (cm) and its rotation (deg)."""
+    (cm) and its rotation (deg); with ``fit`` also the ICP's fitness (share of planned
+    points with an observed one within 3 cm) and inlier RMSE (m)."""
     c = planned.mean(axis=0)
     init = make_transform(p=observed.mean(axis=0) - c)
-    T = icp(planned, observed, init=init, max_correspondence_distance=0.03, max_iterations=80).transform
+    res = icp(planned, observed, init=init, max_correspondence_distance=0.03, max_iterations=80)
+    T = res.transform
     cm = 100.0 * float(np.linalg.norm(T[:3, :3] @ c + T[:3, 3] - c))
-    return T, cm, float(np.degrees(geodesic_angle(np.eye(3), T[:3, :3])))
+    out = (T, cm, float(np.degrees(geodesic_angle(np.eye(3), T[:3, :3]))))
+    return out + (res.fitness, res.inlier_rmse) if fit else out
+
+
+#: A later guess of :func:`locate` replaces the earlier one only when its ICP fits this much
+#: better: fitness higher by FIT_MARGIN, or inlier RMSE below RMSE_RATIO of the earlier's.
+FIT_MARGIN, RMSE_RATIO = 0.05, 0.8
+
+
+def locate(expected: Sequence[CloudState], observed: np.ndarray) -> tuple[CloudState, np.ndarray, float, float]:
+    """Which of the ``expected`` clouds (most likely first) the observed one is, and how far
+    off: ``(cloud, T, cm, deg)`` of :func:`cloud_offset` for the one whose ICP fits best.
+    ICP starts from the centroids' offset, so it cannot find a large turn; a box that is
+    nearly a cube then fits equally well a quarter turn off. Hence the guesses: after a
+    step that missed, where the step should have left the object and where it started."""
+    best = None
+    for cloud in expected:
+        T, cm, deg, fitness, rmse = cloud_offset(cloud.points, observed, fit=True)
+        if best is None or fitness > best[4] + FIT_MARGIN or (fitness >= best[4] - FIT_MARGIN
+                                                              and rmse < RMSE_RATIO * best[5]):
+            best = (cloud, T, cm, deg, fitness, rmse)
+    return best[:4]
 
 
 def open_session(task: Task, registry: Registry | None = None, seed: int | None = None) -> Session:

@@ -49,6 +49,9 @@ class ExecutionSettings(_Model):
     replan_deg: float = Field(5.0, gt=0, le=180)
     replan_timeout_s: _Seconds = 60.0
     max_replans: int = Field(3, ge=0, le=100)
+    #: A step that missed its subgoal is planned again from where the object is (with the
+    #: rest of the skeleton), instead of going on with the next step; one of max_replans.
+    retry_missed: bool = True
     video: VideoSettings = Field(default_factory=VideoSettings)
 
     @field_validator("video", mode="before")

@@ -24,7 +24,7 @@ OUTCOMES = ("success", "no_plan", "step_missed", "off_goal", "crashed")
 CSV_FIELDS = ["shape", "skeleton", "skills", "sampler", "sampler_name", "settings", "seed", "noise", "flip",
               "object", "budget_s", "backend", "plan_found", "success", "outcome", "failed_step", "failed_skill", "exec_reason",
               "planning_time_s", "samples", "samples_per_step", "failures", "failures_by_step", "pose_error_cm",
-              "pose_error_deg", "steps_executed", "contact_lost", "replans", "wall_s", "error"]
+              "pose_error_deg", "steps_executed", "contact_lost", "replans", "retries", "wall_s", "error"]
 #: Columns that measure time, not outcome (they differ between otherwise identical runs).
 TIMING_FIELDS = ("planning_time_s", "wall_s")
 #: The fields that name a trial: results merged from several runs keep one record per key.

@@ -58,8 +58,10 @@ def _mean_half(values: Iterable[Any]) -> dict[str, float | None]:
 def _counts(rs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     n = len(rs)
     ok = sum(bool(r["success"]) for r in rs)
+    first = sum(bool(r["success"]) and not int(r.get("retries") or 0) for r in rs)
     found = sum(bool(r["plan_found"]) for r in rs)
     return {"trials": n, "successes": ok, "success_rate": _rate(ok, n), "success_ci95": list(wilson_interval(ok, n)),
+            "successes_no_retry": first, "success_no_retry_rate": _rate(first, n),
             "plans_found": found, "plan_found_rate": _rate(found, n), "plan_found_ci95": list(wilson_interval(found, n))}
 
 
@@ -149,14 +151,14 @@ def summary_tables(rows: Sequence[dict[str, Any]], budget_s: float | None = None
         t = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True,
                   caption=(f"success: after execution, within {SUCCESS_CM:g} cm / {SUCCESS_DEG:g}° of the goal; plan: "
                            f"found within the budget{f' ({budget_s:g} s)' if budget_s else ''}, the paper's Table 1 "
-                           f"rate; [95% Wilson]; time (median/mean) and samples over found plans; flips (goals on "
+                           f"rate; no retry: success with no missed step tried again; [95% Wilson]; time (median/mean) and samples over found plans; flips (goals on "
                            f"the opposite face) counted apart: successes/trials"),
                   caption_justify="left")
-        for col in ("skel.", "sampler", "n", "success %", "plan %", "time s", "samples", "flips"):
+        for col in ("skel.", "sampler", "n", "success %", "no retry %", "plan %", "time s", "samples", "flips"):
             t.add_column(col, justify="left" if col in ("skel.", "sampler") else "right", no_wrap=True)
         for r in rs:
             t.add_row("→".join(r["skeleton"]), r["sampler"], str(r["trials"]),
-                      f"{_pct(r['success_rate'])} [{_ci(r['success_ci95'])}]",
+                      f"{_pct(r['success_rate'])} [{_ci(r['success_ci95'])}]", _pct(r["success_no_retry_rate"]),
                       f"{_pct(r['plan_found_rate'])} [{_ci(r['plan_found_ci95'])}]",
                       f"{_num(r['planning_time_s'], 'median')}/{_num(r['planning_time_s'])}",
                       _num(r["samples_per_found_plan"], fmt="{:.0f}"),

@@ -80,7 +80,7 @@ def _base_record(job: MultistepJob) -> dict[str, Any]:
             "failed_skill": "",
             "exec_reason": "", "planning_time_s": None, "samples": 0, "samples_per_step": [], "failures": {},
             "failures_by_step": [], "pose_error_cm": None, "pose_error_deg": None, "steps_executed": 0,
-            "contact_lost": False, "replans": 0, "wall_s": 0.0, "error": ""}
+            "contact_lost": False, "replans": 0, "retries": 0, "wall_s": 0.0, "error": ""}
 
 
 def run_trial(job: MultistepJob) -> dict[str, Any]:
@@ -110,6 +110,7 @@ def run_trial(job: MultistepJob) -> dict[str, Any]:
                    failures={m: int(v) for m, v in (d["failures"] or {}).items() if v},
                    pose_error_cm=d["pose_error_cm"], pose_error_deg=d["pose_error_deg"],
                    steps_executed=len(d["executed"]), replans=replan_count(d["replans"]),
+                   retries=sum(bool(r.get("retry")) for r in d["replans"] or []),
                    contact_lost=any(not e["contact_kept"] for e in d["executed"]))
         rec["failures_by_step"] = tracker.finish(d["failures"] or {}, d["plan_found"])
         missed = next((e for e in d["executed"] if not e["ok"]), None)

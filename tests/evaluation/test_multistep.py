@@ -153,7 +153,7 @@ def _rec(seed, sampler="heuristic", skeleton="PG", success=True, found=True, fli
             "planning_time_s": t if found else 60.0, "samples": samples, "samples_per_step": [samples] * len(skills),
             "failures": failures or {}, "failures_by_step": [dict(failures or {})] + [{}] * (len(skills) - 1),
             "pose_error_cm": 0.5 if success else None, "pose_error_deg": 2.0 if success else None,
-            "steps_executed": len(skills) if found else 0, "replans": 0, "wall_s": 5.0, "error": ""}
+            "steps_executed": len(skills) if found else 0, "replans": 0, "retries": 0, "wall_s": 5.0, "error": ""}
 
 
 def test_summarise_rates_intervals_flips_and_failures():
