@@ -52,7 +52,9 @@ def print_report(report: RunReport, console: Console, executed: bool, out_dir: P
                 console.print(f"  stopped before step {r['before_step'] + 1}: the cameras see {r['seen_points']} points "
                               "of the object (it is off its surface or out of view), nothing to plan from")
                 continue
-            console.print(f"  replanned before step {r['before_step'] + 1}: the object was {r['offset_cm']:.1f} cm / "
+            what = (f"step {r['before_step'] + 1} missed, tried again: the object was" if r.get("retry") else
+                    f"replanned before step {r['before_step'] + 1}: the object was")
+            console.print(f"  {what} {r['offset_cm']:.1f} cm / "
                           f"{r['offset_deg']:.1f}° off the plan; {'new plan' if r['found'] else 'no plan'} in "
                           f"{r['planning_time_s']:.1f} s ({r['samples']} samples)")
         if report.pose_error_cm is not None:

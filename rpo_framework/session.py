@@ -134,74 +134,86 @@ class Session:
 
     def execute(self, plan: Plan, on_step: Callable[[StepOutcome], None] | None = None,
                 progress: Callable[[dict], None] | None = None, recorder: Any = None) -> list[StepOutcome]:
-        """Run the plan's steps in physics. Open loop by default; with
-        ``execution.replan`` the object is observed before every later step and, when it
-        is off the planned cloud by more than ``replan_cm`` / ``replan_deg`` (registered
-        with ICP), the rest of the skeleton is planned anew from what is seen; when no new
-        plan is found within ``replan_timeout_s`` the old one goes on. A step that misses
-        its subgoal (``ExecutionResult.ok`` false) ends the execution, unless replanning is on
-        and allowed again: the next step then plans anew from where the object is, and
-        the execution ends only when that finds no plan. With ``execution.retry_missed`` (the
-        default) that new plan starts at the step that missed (it is tried again from where
-        the object is, with the rest of the skeleton), so a miss of the last step is
-        recovered too; every retry is one of the ``max_replans`` and is recorded in
-        ``replans`` with ``"retry": True``. When a re-observation sees fewer
-        than :data:`MIN_SEEN_POINTS` points of the object (it fell off, or out of view) the
-        execution stops, recorded in ``replans`` as ``{"lost": True, ...}``. With a ``recorder``
-        (:class:`~rpo_framework.recording.ExecutionRecorder`) every step's skill runs on
-        the recorder's backend, which logs its trajectories (and films them)."""
+        """Run the plan's steps in physics, closing the loop through the cameras.
+
+        With ``execution.replan`` (the default) the object is observed after every step
+        and located with ICP (:func:`locate`) against where the step should have left it
+        and, with ``retry_missed``, where the step started:
+
+        * seen further from the step's result than ``success_cm`` / ``success_deg``, or
+          where it started (the step missed; with ``retry_missed``, the default): the step
+          is tried again, planned anew with the rest of the skeleton from where the object
+          is (``replans`` entry with ``"retry": True``); the execution ends when that finds
+          no plan within ``replan_timeout_s``;
+        * seen further than ``replan_cm`` / ``replan_deg`` before a later step: the rest is
+          planned anew from what is seen; when no plan is found the old one goes on;
+        * else the next step runs as planned.
+
+        At most ``max_replans`` replans and retries in all. Whether a step missed is
+        judged from what the cameras see, never from the simulator's object pose. A step
+        whose :class:`ExecutionResult` says it missed its subgoal (the simulator's check)
+        ends the execution when no replan is allowed, or when no new plan is found from
+        there (stopping early never makes a run succeed). When a re-observation sees
+        fewer than :data:`MIN_SEEN_POINTS` points of the object (it fell off, or out of
+        view) the execution stops, recorded in ``replans`` as ``{"lost": True, ...}``.
+        With a ``recorder`` (:class:`~rpo_framework.recording.ExecutionRecorder`) every
+        step's skill runs on the recorder's backend, which logs its trajectories (and
+        films them)."""
         outcomes: list[StepOutcome] = []
         ex = self.task.execution
         steps, offset, replans = list(plan.steps), 0, 0
         self.replans: list[dict] = []
-        i, missed = 0, False
+        i = 0
         while i < len(steps):
             step = steps[i]
             k = offset + i
-            retry = missed and ex.retry_missed  # steps[i] is the step that missed
-            if (k > 0 or retry) and ex.replan and replans < ex.max_replans:
-                # a step that missed may still have done part of its motion (turned the object
-                # but left it off the subgoal): where it should have left the object is the
-                # first guess, where it started the second
-                expected = [step.cloud_after, step.cloud_before] if retry else [step.cloud_before]
-                obs, now = self.observe_root(surface=step.cloud_before.surface, root_id=replans + 1)
-                if len(now.points) < MIN_SEEN_POINTS:  # off the table or out of view: nothing to plan from
-                    self.replans.append({"before_step": k, "lost": True, "seen_points": int(len(now.points)),
-                                         "found": False})
-                    break
-                planned, T_corr, cm, deg = locate(expected, now.points)
-                if retry or cm > ex.replan_cm or deg > ex.replan_deg:
-                    replans += 1
-                    # what has happened so far, relative to the first observation
-                    T_now = T_corr @ planned.T_from_root
-                    p = self.task.planner
-                    budget = min(ex.replan_timeout_s, p.timeout_s)
-                    new = run_planner(now, self.T_des @ invert(T_now), self.steps[k:], self.backend, k_max=p.k_max,
-                                      goal_alternatives=[T @ invert(T_now) for T in self.T_des_equivalent],
-                                      timeout_s=budget, rng=np.random.default_rng(self.seed + 1000 * replans),
-                                      surfaces={s.name: s for s in self.task.surfaces},
-                                      surface_points=obs.surface_points, progress=progress)
-                    self.replans.append({"before_step": k, "offset_cm": round(cm, 3), "offset_deg": round(deg, 2),
-                                         "found": new.found, "planning_time_s": new.stats.planning_time_s,
-                                         "samples": new.stats.samples, "retry": bool(retry)})
-                    if new.found:  # otherwise go on with the plan as it was
-                        steps, offset, i = list(new.steps), k, 0
-                        step = steps[0]
-                    elif missed:  # the last step missed and nothing reaches the goal from here
-                        break
-            spec = self.steps[offset + i]
-            backend = self.backend if recorder is None else recorder.begin_step(offset + i, spec.skill, len(self.steps))
+            spec = self.steps[k]
+            backend = self.backend if recorder is None else recorder.begin_step(k, spec.skill, len(self.steps))
             res = spec.skill.execute(step.params, step.cloud_before, backend, step.feasibility)
             if recorder is not None:
                 recorder.end_step(res)
-            out = StepOutcome(step=offset + i, skill=step.skill, result=res, image=self.backend.render())
+            out = StepOutcome(step=k, skill=step.skill, result=res, image=self.backend.render())
             outcomes.append(out)
             if on_step:
                 on_step(out)
-            missed = not res.ok
-            if missed and not (ex.replan and replans < ex.max_replans):
+            last = k == len(self.steps) - 1
+            if not (ex.replan and replans < ex.max_replans) or (last and not ex.retry_missed):
+                if not res.ok:
+                    break
+                i += 1
+                continue
+            expected = [step.cloud_after, step.cloud_before] if ex.retry_missed else [step.cloud_after]
+            obs, now = self.observe_root(surface=step.cloud_after.surface, root_id=replans + 1)
+            if len(now.points) < MIN_SEEN_POINTS:  # off the table or out of view: nothing to plan from
+                self.replans.append({"before_step": k + 1, "lost": True, "seen_points": int(len(now.points)),
+                                     "found": False})
                 break
-            if not (missed and ex.retry_missed):
+            seen, T_corr, cm, deg = locate(expected, now.points)
+            retry = ex.retry_missed and (seen is not step.cloud_after or cm > ex.success_cm or deg > ex.success_deg)
+            if not retry and (last or (cm <= ex.replan_cm and deg <= ex.replan_deg)):
+                i += 1  # where the plan expects it (or the run is over)
+                continue
+            start = k if retry else k + 1
+            replans += 1
+            # what has happened so far, relative to the first observation
+            T_now = T_corr @ seen.T_from_root
+            if seen is not step.cloud_after:  # the offset from where the step should have left it
+                _, cm, deg = cloud_offset(step.cloud_after.points, now.points)
+            p = self.task.planner
+            new = run_planner(now, self.T_des @ invert(T_now), self.steps[start:], self.backend, k_max=p.k_max,
+                              goal_alternatives=[T @ invert(T_now) for T in self.T_des_equivalent],
+                              timeout_s=min(ex.replan_timeout_s, p.timeout_s),
+                              rng=np.random.default_rng(self.seed + 1000 * replans),
+                              surfaces={s.name: s for s in self.task.surfaces},
+                              surface_points=obs.surface_points, progress=progress)
+            self.replans.append({"before_step": start, "offset_cm": round(cm, 3), "offset_deg": round(deg, 2),
+                                 "found": new.found, "planning_time_s": new.stats.planning_time_s,
+                                 "samples": new.stats.samples, "retry": bool(retry)})
+            if new.found:
+                steps, offset, i = list(new.steps), start, 0
+            elif retry or not res.ok:  # nothing reaches the goal from where the object is
+                break
+            else:  # go on with the plan as it was
                 i += 1
         return outcomes
 
@@ -256,23 +268,46 @@ def cloud_offset(planned: np.ndarray, observed: np.ndarray, fit: bool = False) -
     return out + (res.fitness, res.inlier_rmse) if fit else out
 
 
-#: A later guess of :func:`locate` replaces the earlier one only when its ICP fits this much
-#: better: fitness higher by FIT_MARGIN, or inlier RMSE below RMSE_RATIO of the earlier's.
-FIT_MARGIN, RMSE_RATIO = 0.05, 0.8
+#: :func:`locate` tells its guesses apart by the height of the object's top when their
+#: tops differ by more than this (m); else it keeps the first guess unless another's ICP
+#: fitness is higher by FIT_MARGIN.
+TOP_DISTINCT, FIT_MARGIN = 0.002, 0.05
+
+
+def top_height(points: np.ndarray, band: float = 0.015, bin_m: float = 0.001) -> float:
+    """The height (world z, m) of a cloud's top where it is flat: the median of the points
+    within 4 mm of the most common height in the top ``band`` (the top face's points share
+    one height; the side faces' spread over the band). Robust to depth noise, unlike the
+    highest point."""
+    z = np.asarray(points, float)[:, 2]
+    hi = float(np.percentile(z, 98))
+    zz = z[z >= hi - band]
+    hist, edges = np.histogram(zz, bins=max(1, int(np.ceil((zz.max() - zz.min()) / bin_m))))
+    j = int(np.argmax(np.convolve(hist, np.ones(5), mode="same")))  # the densest 5 mm
+    mode = 0.5 * (edges[j] + edges[j + 1])
+    return float(np.median(zz[np.abs(zz - mode) <= 0.004]))
 
 
 def locate(expected: Sequence[CloudState], observed: np.ndarray) -> tuple[CloudState, np.ndarray, float, float]:
     """Which of the ``expected`` clouds (most likely first) the observed one is, and how far
-    off: ``(cloud, T, cm, deg)`` of :func:`cloud_offset` for the one whose ICP fits best.
-    ICP starts from the centroids' offset, so it cannot find a large turn; a box that is
-    nearly a cube then fits equally well a quarter turn off. Hence the guesses: after a
-    step that missed, where the step should have left the object and where it started."""
-    best = None
+    off: ``(cloud, T, cm, deg)`` of :func:`cloud_offset` for the one chosen.
+
+    ICP starts from the centroids' offset, so it cannot find a large turn: a box that is
+    nearly a cube fits a quarter turn off about as well (and partial views fit a guess
+    that shows the same faces better, whichever is right). So the guesses are told apart
+    by the height of their top (:func:`top_height`), which differs by the sides' difference
+    when they rest on different faces; guesses with tops within :data:`TOP_DISTINCT` of
+    each other by ICP fitness, the first kept unless another's is higher by
+    :data:`FIT_MARGIN`."""
+    top = top_height(observed) if len(expected) > 1 else 0.0
+    fits = []
     for cloud in expected:
-        T, cm, deg, fitness, rmse = cloud_offset(cloud.points, observed, fit=True)
-        if best is None or fitness > best[4] + FIT_MARGIN or (fitness >= best[4] - FIT_MARGIN
-                                                              and rmse < RMSE_RATIO * best[5]):
-            best = (cloud, T, cm, deg, fitness, rmse)
+        T, cm, deg, fitness, _ = cloud_offset(cloud.points, observed, fit=True)
+        fits.append((cloud, T, cm, deg, fitness, abs(top_height(cloud.points) - top) if len(expected) > 1 else 0.0))
+    best = fits[0]
+    for f in fits[1:]:
+        if f[5] + TOP_DISTINCT < best[5] or (abs(f[5] - best[5]) <= TOP_DISTINCT and f[4] > best[4] + FIT_MARGIN):
+            best = f
     return best[:4]
 
 

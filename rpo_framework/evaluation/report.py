@@ -46,6 +46,10 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(lines)
 
 
+def _pct1(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.1f}"
+
+
 def _pp(rate: float | None, ci: Sequence[float]) -> str:
     return "-" if rate is None else f"{100 * rate:.1f} [{100 * ci[0]:.0f}–{100 * ci[1]:.0f}]"
 
@@ -139,6 +143,7 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
             pe = paper.TABLE1.get((role, r["skeleton"])) if role else None
             t.append(["→".join(r["skeleton"]), r["sampler"], r["trials"], _pp(r["plan_found_rate"], r["plan_found_ci95"]),
                       _paper_rate(pe), _pp(r["success_rate"], r["success_ci95"]),
+                      _pct1(r.get("success_no_retry_rate")),
                       f"{_med(r['planning_time_s'])} / {_mh(r['planning_time_s'])}",
                       "-" if pe is None else f"{pe['time_s']:.1f} ± {pe['time_s_ci']:.1f}",
                       _mh(r["samples_per_found_plan"], "{:.0f}"),
@@ -146,12 +151,16 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
                       "-" if pe is None else f"{pe['pose_cm']:g} / {pe['pose_deg']:g}",
                       f"{r['no_flip']['successes']}/{r['no_flip']['trials']}, {r['flip']['successes']}/{r['flip']['trials']}",
                       ", ".join(f"{b:g}" for b in r["budgets_s"])])
-        md += [_md_table(["skeleton", "sampler", "n", "plan found %", "paper %", "success %", "time s (median / mean)",
+        md += [_md_table(["skeleton", "sampler", "n", "plan found %", "paper %", "success %", "no retry %",
+                          "time s (median / mean)",
                           "paper time s", "samples / plan", "pose error cm / ° (successes)", "paper cm / °",
                           "success: other / flips", "budget s"], t), ""]
         md += ["The paper's *Learned* rows are set beside `gat_cvae` (joint mask), its *Hand Designed* ones beside "
                "`heuristic`; the paper planned with a 5 minute budget on 200 problems per skeleton. Flips (goals on "
-               "the face opposite the start's) are counted apart in the last-but-one column.", ""]
+               "the face opposite the start's) are counted apart in the last-but-one column. *Success* is after "
+               "execution, within 3 cm / 20° of the goal, with the execution's replans (at most 3: the rest of the "
+               "plan anew when the object is off it, a missed step tried again); *no retry* counts the successes "
+               "that tried no missed step again.", ""]
         md += [f"![Table 1]({rel(plot_table1(base, plots_dir / 'table1.png'))})", "",
                f"![planning time]({rel(plot_planning_time(res.records, base, plots_dir / 'planning_time.png'))})", ""]
         md += [_commands(res, _sources_of(res, lambda r: r["shape"] == "cuboid" and not r["noise"])), ""]
@@ -173,11 +182,13 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
                       "-" if clean is None else _pp(clean["plan_found_rate"], clean["plan_found_ci95"]),
                       _pp(r["plan_found_rate"], r["plan_found_ci95"]), _paper_rate(pn),
                       "-" if clean is None else _pp(clean["success_rate"], clean["success_ci95"]),
-                      _pp(r["success_rate"], r["success_ci95"]), d,
+                      _pp(r["success_rate"], r["success_ci95"]),
+                      ("-" if clean is None else _pct1(clean.get("success_no_retry_rate"))) + " / "
+                      + _pct1(r.get("success_no_retry_rate")), d,
                       f"{_med(r['planning_time_s'])} / {_mh(r['planning_time_s'])}"])
         md += [_md_table(["skeleton", "sampler", "n (noise)", "plan found % (no noise)", "plan found % (noise)",
                           "paper % (noise)", "success % (no noise)", "success % (noise)",
-                          "change, points (plan / success)", "time s (noise, median / mean)"], t), ""]
+                          "no retry % (no noise / noise)", "change, points (plan / success)", "time s (noise, median / mean)"], t), ""]
         md += ["![noise](" + rel(plot_noise([r for r in rows if r["shape"] == "cuboid"], plots_dir / "noise.png")) + ")", ""]
         md += [_commands(res, _sources_of(res, lambda r: r["shape"] == "cuboid")), ""]
     else:

@@ -135,7 +135,8 @@ def claims(ms_rows: Sequence[dict[str, Any]], single_rows: Sequence[dict[str, An
         ok.append(d_plan <= tol and d_ok <= tol)
         parts.append(f"{sk}: plan found {_p(clean['plan_found_rate'])} → {_p(noisy['plan_found_rate'])} with noise "
                      f"({_signed(-d_plan)} points), success {_p(clean['success_rate'])} → {_p(noisy['success_rate'])} "
-                     f"({_signed(-d_ok)} points; n={clean['trials']}/{noisy['trials']})")
+                     f"({_signed(-d_ok)} points; n={clean['trials']}/{noisy['trials']})"
+                     + _no_retry(clean, noisy))
     out.append({"claim": "robust to depth noise",
                 "verdict": "not measured" if not ok else ("holds" if all(ok) else "does not hold"),
                 "numbers": "; ".join(parts) or "no learned multi-step rows on cuboids both with and without noise",
@@ -143,3 +144,12 @@ def claims(ms_rows: Sequence[dict[str, Any]], single_rows: Sequence[dict[str, An
                         f"points below without, on every skeleton measured; the paper: within 3 points "
                         f"(94.5/95.9/87.9 % vs 96.9/95.9/86.9 %)"})
     return out
+
+
+def _no_retry(clean: dict, noisy: dict) -> str:
+    """The successes that tried no missed step again, with and without noise (where the
+    rows have them)."""
+    a, b = clean.get("success_no_retry_rate"), noisy.get("success_no_retry_rate")
+    if a is None or b is None:
+        return ""
+    return f", with no retry {_p(a)} → {_p(b)} ({_signed(100 * (b - a))} points)"

@@ -12,7 +12,7 @@ from rpo_framework import session as session_mod
 from rpo_framework.interfaces import CloudState, ExecutionResult, Feasibility, SkillParams
 from rpo_framework.planner import Plan, PlanStats, PlanStep
 from rpo_framework.geometry import make_transform
-from rpo_framework.session import Session, locate
+from rpo_framework.session import Session, locate, top_height
 from rpo_framework.task import ExecutionSettings
 
 
@@ -36,7 +36,9 @@ def _plan(names, cloud):
     return Plan(found=True, steps=steps, stats=PlanStats(samples_per_step=[1] * len(names)))
 
 
-def _session(monkeypatch, results, replan_found, seen_offset=0.05, **execution):
+def _session(monkeypatch, results, replan_found, seen=(), **execution):
+    """A session whose skills return ``results`` in turn and whose cameras see the box at
+    x offsets ``seen`` (m from the planned start; the last one thereafter)."""
     names = [f"s{i}" for i in range(len(results))]
     skills = [_Skill(n, r) for n, r in zip(names, results)]
     task = SimpleNamespace(execution=ExecutionSettings(**execution), planner=SimpleNamespace(timeout_s=5, k_max=2),
@@ -47,9 +49,9 @@ def _session(monkeypatch, results, replan_found, seen_offset=0.05, **execution):
     sess.T_des, sess.T_des_equivalent = np.eye(4), []
     looks = []
 
-    def observe(surface=None, root_id=0):  # the object is further off at every look
+    def observe(surface=None, root_id=0):
         looks.append(root_id)
-        return SimpleNamespace(surface_points={}), _cloud(seen_offset * len(looks))
+        return SimpleNamespace(surface_points={}), _cloud(seen[min(len(looks), len(seen)) - 1] if seen else 0.0)
 
     monkeypatch.setattr(sess, "observe_root", observe)
     calls = []
@@ -61,6 +63,7 @@ def _session(monkeypatch, results, replan_found, seen_offset=0.05, **execution):
         return _plan([s.skill.name for s in specs], cloud)
 
     monkeypatch.setattr(session_mod, "run_planner", planner)
+    sess.looks = looks
     return sess, _plan(names, _cloud()), calls
 
 
@@ -68,49 +71,66 @@ ok = ExecutionResult(ok=True, error_cm=0.1, error_deg=0.1)
 missed = ExecutionResult(ok=False, error_cm=5.0, error_deg=1.0, reason="pose error 5.0 cm / 1.0 deg")
 
 
-def test_a_missed_step_is_tried_again_from_where_the_object_is(monkeypatch):
-    sess, plan, calls = _session(monkeypatch, [[ok], [missed, ok], [ok]], replan_found=True)
+def _retries(sess):
+    return [(r["before_step"], r["retry"]) for r in sess.replans]
+
+
+def test_the_object_seen_where_the_plan_expects_it_runs_the_plan(monkeypatch):
+    sess, plan, calls = _session(monkeypatch, [[ok], [ok], [ok]], replan_found=True, seen=[0.0])
     out = sess.execute(plan)
-    assert [o.step for o in out] == [0, 1, 1, 2] and [o.result.ok for o in out] == [True, False, True, True]
-    assert calls == [2, 2, 1]  # off the plan before step 1; step 1 again with the rest; off again before 2
-    assert [(r["before_step"], r["retry"]) for r in sess.replans] == [(1, False), (1, True), (2, False)]
+    assert [o.step for o in out] == [0, 1, 2] and calls == [] and sess.replans == []
+    assert len(sess.looks) == 3  # after every step, the last one too
 
 
-def test_a_miss_of_the_last_step_is_tried_again_until_the_replans_run_out(monkeypatch):
-    sess, plan, calls = _session(monkeypatch, [[ok], [missed, missed, missed, ok]], replan_found=True)
+def test_a_step_seen_off_its_result_by_more_than_the_success_tolerance_is_tried_again(monkeypatch):
+    # the skill says all went well: what the cameras see decides (5 cm > success_cm 3)
+    sess, plan, calls = _session(monkeypatch, [[ok, ok], [ok], [ok]], replan_found=True, seen=[0.05])
     out = sess.execute(plan)
-    # one replan before step 1 (the object is off), then two retries: max_replans is 3
-    assert [o.step for o in out] == [0, 1, 1, 1] and not out[-1].result.ok
-    assert [r["retry"] for r in sess.replans] == [False, True, True]
+    assert [o.step for o in out] == [0, 0, 1, 2]
+    assert calls == [3] and _retries(sess) == [(0, True)]  # step 0 again, with the rest
 
 
-def test_a_missed_first_step_is_tried_again(monkeypatch):
-    sess, plan, calls = _session(monkeypatch, [[missed, ok]], replan_found=True)
+def test_a_smaller_offset_replans_the_rest(monkeypatch):
+    sess, plan, calls = _session(monkeypatch, [[ok], [ok], [ok]], replan_found=True, seen=[0.02])
     out = sess.execute(plan)
-    assert [o.result.ok for o in out] == [False, True] and calls == [1]
+    assert [o.step for o in out] == [0, 1, 2]
+    assert calls == [2] and _retries(sess) == [(1, False)]  # 2 cm: more than replan_cm 1.5, less than 3
 
 
-def test_without_retries_a_missed_step_is_followed_by_the_replanned_rest(monkeypatch):
-    sess, plan, calls = _session(monkeypatch, [[ok], [missed], [ok]], replan_found=True, retry_missed=False)
+def test_a_miss_of_the_last_step_is_tried_again(monkeypatch):
+    sess, plan, calls = _session(monkeypatch, [[ok], [ok, ok]], replan_found=True, seen=[0.0, 0.05])
     out = sess.execute(plan)
-    assert [o.step for o in out] == [0, 1, 2] and [o.result.ok for o in out] == [True, False, True]
-    assert calls == [2, 1]  # the object is off the plan before steps 1 and 2: the rest is planned anew
-    assert [r["before_step"] for r in sess.replans] == [1, 2]
+    assert [o.step for o in out] == [0, 1, 1] and calls == [1] and _retries(sess) == [(1, True)]
 
 
-@pytest.mark.parametrize("retry", [True, False])
-def test_a_missed_step_ends_the_execution_when_no_new_plan_is_found(monkeypatch, retry):
-    sess, plan, calls = _session(monkeypatch, [[ok], [missed], [ok]], replan_found=False, retry_missed=retry)
+def test_retries_stop_when_the_replans_run_out(monkeypatch):
+    sess, plan, calls = _session(monkeypatch, [[missed] * 4, [ok]], replan_found=True, seen=[0.05, 0.10, 0.15])
     out = sess.execute(plan)
-    assert [o.step for o in out] == [0, 1]
-    assert calls == ([2, 2] if retry else [2, 1])  # the step that missed with the rest, or the rest
+    assert [o.step for o in out] == [0, 0, 0, 0]  # three retries (max_replans), then the miss ends it
+    assert _retries(sess) == [(0, True)] * 3
+
+
+def test_a_retry_that_finds_no_plan_ends_the_execution(monkeypatch):
+    sess, plan, calls = _session(monkeypatch, [[ok], [ok]], replan_found=False, seen=[0.05])
+    out = sess.execute(plan)
+    assert [o.step for o in out] == [0] and calls == [2]
+
+
+def test_without_retries_an_offset_replans_the_rest_and_a_miss_without_a_plan_ends_it(monkeypatch):
+    sess, plan, calls = _session(monkeypatch, [[ok], [missed], [ok]], replan_found=True, seen=[0.05, 0.10],
+                                 retry_missed=False)
+    out = sess.execute(plan)
+    assert [o.step for o in out] == [0, 1, 2] and calls == [2, 1] and _retries(sess) == [(1, False), (2, False)]
+    sess, plan, calls = _session(monkeypatch, [[ok], [missed], [ok]], replan_found=False, seen=[0.0, 0.05],
+                                 retry_missed=False)
+    assert [o.step for o in sess.execute(plan)] == [0, 1] and calls == [1]
 
 
 @pytest.mark.parametrize("execution", [{"replan": False}, {"max_replans": 0}])
 def test_without_replanning_a_missed_step_ends_the_execution(monkeypatch, execution):
-    sess, plan, calls = _session(monkeypatch, [[ok], [missed], [ok]], replan_found=True, **execution)
+    sess, plan, calls = _session(monkeypatch, [[ok], [missed], [ok]], replan_found=True, seen=[0.05], **execution)
     out = sess.execute(plan)
-    assert [o.step for o in out] == [0, 1] and calls == []
+    assert [o.step for o in out] == [0, 1] and calls == [] and sess.looks == []
 
 
 def test_an_object_out_of_view_stops_the_execution(monkeypatch):
@@ -122,20 +142,55 @@ def test_an_object_out_of_view_stops_the_execution(monkeypatch):
     monkeypatch.setattr(sess, "observe_root", lambda surface=None, root_id=0: (SimpleNamespace(surface_points={}), empty))
     out = sess.execute(plan)
     assert [o.step for o in out] == [0] and calls == []
-    assert sess.replans == [{"before_step": 0, "lost": True, "seen_points": 0, "found": False}]  # its retry
+    assert sess.replans == [{"before_step": 1, "lost": True, "seen_points": 0, "found": False}]
+
+
+def _turned(cloud, axis, deg=90.0):
+    """``cloud`` turned about its centroid (a world axis), lowered or raised to rest on the
+    same floor."""
+    c = cloud.points.mean(axis=0)
+    T = make_transform(p=c) @ make_transform(R=Rotation.from_euler(axis, deg, degrees=True).as_matrix()) \
+        @ make_transform(p=-c)
+    pts = cloud.points @ T[:3, :3].T + T[:3, 3]
+    lift = cloud.points[:, 2].min() - pts[:, 2].min()
+    T[2, 3] += lift
+    pts[:, 2] += lift
+    return CloudState(points=pts, points_ds=pts[::3], T_from_root=T, root_id=0, surface="table")
 
 
 def test_after_a_miss_the_object_is_looked_for_where_the_step_should_have_left_it_first():
-    """A step turned a nearly cubic box a quarter turn but left it 3 cm off its subgoal. ICP
-    from where the step started cannot find a quarter turn; from where it should have
-    ended it finds the 3 cm."""
+    """A step turned the box a quarter turn about the vertical but left it 3 cm off its
+    subgoal. ICP from where the step started cannot find a quarter turn; from where it
+    should have ended it finds the 3 cm."""
     before = _cloud()
-    c = before.points.mean(axis=0)
-    turn = make_transform(p=c) @ make_transform(R=Rotation.from_euler("z", 90, degrees=True).as_matrix()) \
-        @ make_transform(p=-c)
-    pts = before.points @ turn[:3, :3].T + turn[:3, 3]
-    after = CloudState(points=pts, points_ds=pts[::3], T_from_root=turn, root_id=0, surface="table")
-    seen = pts + [0.03, 0.0, 0.0]
-    cloud, T, cm, deg = locate([after, before], seen)
+    after = _turned(before, "z")
+    cloud, T, cm, deg = locate([after, before], after.points + [0.03, 0.0, 0.0])
     assert cloud is after and cm == pytest.approx(3.0, abs=0.2) and deg < 1.0
-    assert np.allclose((T @ turn)[:3, :3], turn[:3, :3], atol=1e-2)  # what happened since the first look
+    assert np.allclose((T @ after.T_from_root)[:3, :3], after.T_from_root[:3, :3], atol=1e-2)
+
+
+@pytest.mark.parametrize("turned", [True, False])
+def test_whether_a_box_was_tipped_is_told_by_the_height_of_its_top(turned):
+    """A tip onto another face: the box is 4.8 cm high before and 9 cm after. Whichever
+    happened, the guess with the same top is chosen, even though ICP of the other fits
+    too (the wrong one is the guess listed first when the box stayed put)."""
+    before = _cloud()
+    after = _turned(before, "x")
+    seen = (after if turned else before).points + [0.02, 0.01, 0.0]
+    cloud, T, cm, deg = locate([after, before], seen)
+    assert cloud is (after if turned else before)
+    assert cm == pytest.approx(np.hypot(2.0, 1.0), abs=0.3) and deg < 1.0
+
+
+def test_the_top_height_of_a_noisy_box_is_its_top_face():
+    rng = np.random.default_rng(0)
+    g = np.linspace(-0.03, 0.03, 25)
+    u, v = (a.ravel() for a in np.meshgrid(g, g))
+    top = 0.08
+    faces = [np.c_[u, v, np.full_like(u, top)]]  # the top, and four sides 0.02-0.08 m high
+    for sign in (-1, 1):
+        faces += [np.c_[np.full_like(u, 0.03 * sign), u, 0.05 + v], np.c_[u, np.full_like(u, 0.03 * sign), 0.05 + v]]
+    box = np.concatenate(faces)
+    noisy = box + rng.normal(0.0, 0.0025, box.shape)
+    assert top_height(noisy) == pytest.approx(top, abs=0.0015)
+    assert noisy[:, 2].max() > top + 0.004  # the highest point is not
