@@ -138,18 +138,20 @@ class Session:
 
         With ``execution.replan`` (the default) the object is observed after every step
         and located with ICP (:func:`locate`) against where the step should have left it
-        and, with ``retry_missed``, where the step started:
+        and, with ``retry_missed``, where the step started. When it is further than
+        ``replan_cm`` / ``replan_deg`` from the step's result (or where it started):
 
-        * seen further from the step's result than ``success_cm`` / ``success_deg``, or
-          where it started (the step missed; with ``retry_missed``, the default): the step
-          is tried again, planned anew with the rest of the skeleton from where the object
-          is (``replans`` entry with ``"retry": True``); the execution ends when that finds
-          no plan within ``replan_timeout_s``;
-        * seen further than ``replan_cm`` / ``replan_deg`` before a later step: the rest is
-          planned anew from what is seen; when no plan is found the old one goes on;
-        * else the next step runs as planned.
+        * before a later step, the rest of the skeleton is planned anew from what is seen;
+          when none is found and the step is seen to have missed (further than
+          ``success_cm`` / ``success_deg``, or where it started) the step is tried again,
+          planned anew with the rest (``replans`` entries with ``"retry": True``); when
+          neither is found the execution ends if the step missed, else the old plan goes on;
+        * after the last step, it is tried again when it is seen to have missed (the
+          execution ends when no plan is found).
 
-        At most ``max_replans`` replans and retries in all. Whether a step missed is
+        A step that missed by a few centimetres is left to the steps after it (a pull after
+        a grasp-reorient can take up the difference); only what they cannot mend is tried
+        again.         At most ``max_replans`` replans and retries in all. Whether a step missed is
         judged from what the cameras see, never from the simulator's object pose. A step
         whose :class:`ExecutionResult` says it missed its subgoal (the simulator's check)
         ends the execution when no replan is allowed, or when no new plan is found from
@@ -189,33 +191,47 @@ class Session:
                                      "found": False})
                 break
             seen, T_corr, cm, deg = locate(expected, now.points)
-            retry = ex.retry_missed and (seen is not step.cloud_after or cm > ex.success_cm or deg > ex.success_deg)
-            if not retry and (last or (cm <= ex.replan_cm and deg <= ex.replan_deg)):
+            off = seen is not step.cloud_after or cm > ex.replan_cm or deg > ex.replan_deg
+            missed_seen = seen is not step.cloud_after or cm > ex.success_cm or deg > ex.success_deg
+            if not off or (last and not missed_seen):
                 i += 1  # where the plan expects it (or the run is over)
                 continue
-            start = k if retry else k + 1
-            replans += 1
             # what has happened so far, relative to the first observation
             T_now = T_corr @ seen.T_from_root
-            if seen is not step.cloud_after:  # the offset from where the step should have left it
-                _, cm, deg = cloud_offset(step.cloud_after.points, now.points)
-            p = self.task.planner
-            new = run_planner(now, self.T_des @ invert(T_now), self.steps[start:], self.backend, k_max=p.k_max,
-                              goal_alternatives=[T @ invert(T_now) for T in self.T_des_equivalent],
-                              timeout_s=min(ex.replan_timeout_s, p.timeout_s),
-                              rng=np.random.default_rng(self.seed + 1000 * replans),
-                              surfaces={s.name: s for s in self.task.surfaces},
-                              surface_points=obs.surface_points, progress=progress)
-            self.replans.append({"before_step": start, "offset_cm": round(cm, 3), "offset_deg": round(deg, 2),
-                                 "found": new.found, "planning_time_s": new.stats.planning_time_s,
-                                 "samples": new.stats.samples, "retry": bool(retry)})
-            if new.found:
+            # off the plan: the rest planned anew from what is seen; a step seen to have
+            # missed (the last one, or one after which no rest is found) is tried again
+            starts = ([k] if last else [k + 1, k] if ex.retry_missed and missed_seen else [k + 1])
+            new = None
+            for start in starts:
+                if replans >= ex.max_replans:
+                    break
+                replans += 1
+                new = self._replan(now, obs, T_now, start, replans, progress)
+                self.replans.append({"before_step": start, "offset_cm": round(cm, 3), "offset_deg": round(deg, 2),
+                                     "seen_at": "result" if seen is step.cloud_after else "start",
+                                     "found": new.found, "planning_time_s": new.stats.planning_time_s,
+                                     "samples": new.stats.samples, "retry": start == k})
+                if new.found:
+                    break
+            if new is not None and new.found:
                 steps, offset, i = list(new.steps), start, 0
-            elif retry or not res.ok:  # nothing reaches the goal from where the object is
+            elif (new is not None and starts[-1] == k) or not res.ok:  # nothing reaches the goal from here
                 break
             else:  # go on with the plan as it was
                 i += 1
         return outcomes
+
+    def _replan(self, now: CloudState, obs: Observation, T_now: np.ndarray, start: int, replans: int,
+                progress: Callable[[dict], None] | None) -> Plan:
+        """The skeleton from step ``start`` planned anew from the cloud ``now``; ``T_now``
+        is what has happened to the object since the first observation."""
+        ex, p = self.task.execution, self.task.planner
+        return run_planner(now, self.T_des @ invert(T_now), self.steps[start:], self.backend, k_max=p.k_max,
+                           goal_alternatives=[T @ invert(T_now) for T in self.T_des_equivalent],
+                           timeout_s=min(ex.replan_timeout_s, p.timeout_s),
+                           rng=np.random.default_rng(self.seed + 1000 * replans),
+                           surfaces={s.name: s for s in self.task.surfaces},
+                           surface_points=obs.surface_points, progress=progress)
 
     def close(self) -> None:
         self.backend.close()
@@ -269,23 +285,31 @@ def cloud_offset(planned: np.ndarray, observed: np.ndarray, fit: bool = False) -
 
 
 #: :func:`locate` tells its guesses apart by the height of the object's top when their
-#: tops differ by more than this (m); else it keeps the first guess unless another's ICP
-#: fitness is higher by FIT_MARGIN.
-TOP_DISTINCT, FIT_MARGIN = 0.002, 0.05
+#: tops differ by more than TOP_DISTINCT (m); else it keeps the first guess unless another's
+#: ICP fitness is higher by FIT_MARGIN. A guess whose top face holds under TOP_TRUSTED of the
+#: seen cloud's share of points (a face the first look did not see) counts as
+#: 2 * TOP_DISTINCT off.
+TOP_DISTINCT, FIT_MARGIN, TOP_TRUSTED = 0.002, 0.05, 0.3
 
 
-def top_height(points: np.ndarray, band: float = 0.015, bin_m: float = 0.001) -> float:
-    """The height (world z, m) of a cloud's top where it is flat: the median of the points
-    within 4 mm of the most common height in the top ``band`` (the top face's points share
-    one height; the side faces' spread over the band). Robust to depth noise, unlike the
-    highest point."""
+def top_face(points: np.ndarray, band: float = 0.015, bin_m: float = 0.001) -> tuple[float, float]:
+    """The height (world z, m) of a cloud's top where it is flat, and the share of the
+    cloud's points on it: the median of the points within 4 mm of the most common height
+    in the top ``band`` (the top face's points share one height; the side faces' spread
+    over the band). Robust to depth noise, unlike the highest point."""
     z = np.asarray(points, float)[:, 2]
     hi = float(np.percentile(z, 98))
     zz = z[z >= hi - band]
     hist, edges = np.histogram(zz, bins=max(1, int(np.ceil((zz.max() - zz.min()) / bin_m))))
     j = int(np.argmax(np.convolve(hist, np.ones(5), mode="same")))  # the densest 5 mm
     mode = 0.5 * (edges[j] + edges[j + 1])
-    return float(np.median(zz[np.abs(zz - mode) <= 0.004]))
+    on = np.abs(zz - mode) <= 0.004
+    return float(np.median(zz[on])), float(on.sum()) / len(z)
+
+
+def top_height(points: np.ndarray) -> float:
+    """:func:`top_face`'s height."""
+    return top_face(points)[0]
 
 
 def locate(expected: Sequence[CloudState], observed: np.ndarray) -> tuple[CloudState, np.ndarray, float, float]:
@@ -295,15 +319,20 @@ def locate(expected: Sequence[CloudState], observed: np.ndarray) -> tuple[CloudS
     ICP starts from the centroids' offset, so it cannot find a large turn: a box that is
     nearly a cube fits a quarter turn off about as well (and partial views fit a guess
     that shows the same faces better, whichever is right). So the guesses are told apart
-    by the height of their top (:func:`top_height`), which differs by the sides' difference
+    by the height of their top (:func:`top_face`), which differs by the sides' difference
     when they rest on different faces; guesses with tops within :data:`TOP_DISTINCT` of
     each other by ICP fitness, the first kept unless another's is higher by
-    :data:`FIT_MARGIN`."""
-    top = top_height(observed) if len(expected) > 1 else 0.0
+    :data:`FIT_MARGIN`. ``benchmarks/locate.py`` measures how often it is right."""
+    several = len(expected) > 1
+    top, share = top_face(observed) if several else (0.0, 0.0)
     fits = []
     for cloud in expected:
         T, cm, deg, fitness, _ = cloud_offset(cloud.points, observed, fit=True)
-        fits.append((cloud, T, cm, deg, fitness, abs(top_height(cloud.points) - top) if len(expected) > 1 else 0.0))
+        off = 0.0
+        if several:
+            h, s = top_face(cloud.points)
+            off = abs(h - top) if s >= TOP_TRUSTED * share else 2 * TOP_DISTINCT
+        fits.append((cloud, T, cm, deg, fitness, off))
     best = fits[0]
     for f in fits[1:]:
         if f[5] + TOP_DISTINCT < best[5] or (abs(f[5] - best[5]) <= TOP_DISTINCT and f[4] > best[4] + FIT_MARGIN):

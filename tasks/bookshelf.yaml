@@ -7,8 +7,9 @@
 # places the book on it. The right palm pulls the book, in three moves, to the
 # front-centre of the table while it lies flat; both palms stand it up on its long edge;
 # both palms lift it onto the shelf, standing. The last subgoal is solved by the planner from
-# the goal; the others are sampled from the clouds. Execution re-observes the book before
-# every step and replans the rest when it is off the plan.
+# the goal; the others are sampled from the clouds. Execution re-observes the book after
+# every step, replans the rest when it is off the plan and tries a step again when the
+# cameras see that it missed.
 #
 #   rpo run tasks/bookshelf.yaml
 name: bookshelf

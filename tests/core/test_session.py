@@ -58,7 +58,7 @@ def _session(monkeypatch, results, replan_found, seen=(), **execution):
 
     def planner(cloud, T_des, specs, backend, **kw):
         calls.append(len(specs))
-        if not replan_found:
+        if not (replan_found(len(specs)) if callable(replan_found) else replan_found):
             return Plan(found=False, steps=[], stats=PlanStats(samples_per_step=[0] * len(specs)))
         return _plan([s.skill.name for s in specs], cloud)
 
@@ -82,12 +82,18 @@ def test_the_object_seen_where_the_plan_expects_it_runs_the_plan(monkeypatch):
     assert len(sess.looks) == 3  # after every step, the last one too
 
 
-def test_a_step_seen_off_its_result_by_more_than_the_success_tolerance_is_tried_again(monkeypatch):
+def test_a_step_seen_to_have_missed_is_left_to_the_rest_when_it_can_mend_it(monkeypatch):
     # the skill says all went well: what the cameras see decides (5 cm > success_cm 3)
-    sess, plan, calls = _session(monkeypatch, [[ok, ok], [ok], [ok]], replan_found=True, seen=[0.05])
+    sess, plan, calls = _session(monkeypatch, [[ok], [ok], [ok]], replan_found=True, seen=[0.05])
+    out = sess.execute(plan)
+    assert [o.step for o in out] == [0, 1, 2] and calls == [2] and _retries(sess) == [(1, False)]
+
+
+def test_a_step_seen_to_have_missed_is_tried_again_when_the_rest_cannot_mend_it(monkeypatch):
+    sess, plan, calls = _session(monkeypatch, [[ok, ok], [ok], [ok]], replan_found=lambda n: n == 3, seen=[0.05])
     out = sess.execute(plan)
     assert [o.step for o in out] == [0, 0, 1, 2]
-    assert calls == [3] and _retries(sess) == [(0, True)]  # step 0 again, with the rest
+    assert calls == [2, 3] and _retries(sess) == [(1, False), (0, True)]  # the rest, then step 0 with it
 
 
 def test_a_smaller_offset_replans_the_rest(monkeypatch):
@@ -104,16 +110,17 @@ def test_a_miss_of_the_last_step_is_tried_again(monkeypatch):
 
 
 def test_retries_stop_when_the_replans_run_out(monkeypatch):
-    sess, plan, calls = _session(monkeypatch, [[missed] * 4, [ok]], replan_found=True, seen=[0.05, 0.10, 0.15])
+    sess, plan, calls = _session(monkeypatch, [[missed] * 4, [ok]], replan_found=lambda n: n == 2,
+                                 seen=[0.05, 0.10, 0.15])
     out = sess.execute(plan)
-    assert [o.step for o in out] == [0, 0, 0, 0]  # three retries (max_replans), then the miss ends it
-    assert _retries(sess) == [(0, True)] * 3
+    assert [o.step for o in out] == [0, 0]  # the third replan (max_replans) finds no rest: the miss ends it
+    assert _retries(sess) == [(1, False), (0, True), (1, False)]
 
 
-def test_a_retry_that_finds_no_plan_ends_the_execution(monkeypatch):
+def test_a_miss_that_nothing_mends_ends_the_execution(monkeypatch):
     sess, plan, calls = _session(monkeypatch, [[ok], [ok]], replan_found=False, seen=[0.05])
     out = sess.execute(plan)
-    assert [o.step for o in out] == [0] and calls == [2]
+    assert [o.step for o in out] == [0] and calls == [1, 2]
 
 
 def test_without_retries_an_offset_replans_the_rest_and_a_miss_without_a_plan_ends_it(monkeypatch):
