@@ -36,7 +36,16 @@ skeleton:
 # models/joint_mask/ (cuboids up to 17 cm). 10-seed sweep (rpo run tasks/bookshelf.yaml
 # --seed S, S = 0-9; python benchmarks/task_sweep.py tasks/bookshelf.yaml runs them all, two
 # at a time):
-#   gat_cvae, 2026-12-25 at this version (first-hit contact refinement, level palms): 7 of
+#   gat_cvae, 2026-12-25 with closed-loop retries (a look after every step; a step seen to
+#     have missed is tried again when the rest cannot mend it, or after the last step;
+#     0ebed98): 8 of 10 succeed (all but seeds 3 and 4: a pull 41 deg off its yaw, then a
+#     grasp-reorient that dropped the book and no plan from where it lay; a grasp-reorient
+#     4.5 cm off, then two pick-places onto the shelf 7.5 and 17 cm off), plans found for all
+#     ten (15 s median, max 56 s), 15 replans in all, of which seed 1's retry of the
+#     pick-place saved it (benchmarks/results/task-sweep-2026-12-25-bookshelf-v3h).
+#   heuristic, the same day and version: 3 of 10 (seeds 0, 2, 7), plans found for all ten
+#     (7 s median), 20 replans.
+#   gat_cvae, 2026-12-25 before the retries (first-hit contact refinement, level palms): 7 of
 #     10 succeed (all but seeds 1, 3, 4: a pick-place onto the shelf dropped the book; a
 #     pull 41 deg off its yaw, then a grasp-reorient that lost the book; a grasp-reorient
 #     that set it down 4.5 cm off), plans found for all ten (21 s median, max 81 s), 12
