@@ -151,7 +151,7 @@ class Session:
 
         A step that missed by a few centimetres is left to the steps after it (a pull after
         a grasp-reorient can take up the difference); only what they cannot mend is tried
-        again.         At most ``max_replans`` replans and retries in all. Whether a step missed is
+        again. At most ``max_replans`` replans and retries in all. Whether a step missed is
         judged from what the cameras see, never from the simulator's object pose. A step
         whose :class:`ExecutionResult` says it missed its subgoal (the simulator's check)
         ends the execution when no replan is allowed, or when no new plan is found from
@@ -305,11 +305,6 @@ def top_face(points: np.ndarray, band: float = 0.015, bin_m: float = 0.001) -> t
     mode = 0.5 * (edges[j] + edges[j + 1])
     on = np.abs(zz - mode) <= 0.004
     return float(np.median(zz[on])), float(on.sum()) / len(z)
-
-
-def top_height(points: np.ndarray) -> float:
-    """:func:`top_face`'s height."""
-    return top_face(points)[0]
 
 
 def locate(expected: Sequence[CloudState], observed: np.ndarray) -> tuple[CloudState, np.ndarray, float, float]:

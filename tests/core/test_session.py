@@ -12,7 +12,7 @@ from rpo_framework import session as session_mod
 from rpo_framework.interfaces import CloudState, ExecutionResult, Feasibility, SkillParams
 from rpo_framework.planner import Plan, PlanStats, PlanStep
 from rpo_framework.geometry import make_transform
-from rpo_framework.session import Session, locate, top_height
+from rpo_framework.session import Session, locate, top_face
 from rpo_framework.task import ExecutionSettings
 
 
@@ -199,5 +199,6 @@ def test_the_top_height_of_a_noisy_box_is_its_top_face():
         faces += [np.c_[np.full_like(u, 0.03 * sign), u, 0.05 + v], np.c_[u, np.full_like(u, 0.03 * sign), 0.05 + v]]
     box = np.concatenate(faces)
     noisy = box + rng.normal(0.0, 0.0025, box.shape)
-    assert top_height(noisy) == pytest.approx(top, abs=0.0015)
+    height, share = top_face(noisy)
+    assert height == pytest.approx(top, abs=0.0015) and share > 0.1
     assert noisy[:, 2].max() > top + 0.004  # the highest point is not
