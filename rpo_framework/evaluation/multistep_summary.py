@@ -13,6 +13,7 @@ from typing import Any, Iterable, Sequence
 from ..trial import SUCCESS_CM, SUCCESS_DEG
 from .multistep_records import MODES, OUTCOMES
 from .problems import SHAPES, SKELETONS
+from .single_step import _pct
 from .stats import mean_ci, wilson_interval
 
 
@@ -125,10 +126,6 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
-def _pct(v: float | None) -> str:
-    return "-" if v is None else f"{100 * v:.1f}"
-
-
 def _ci(ci: Sequence[float]) -> str:
     return f"{100 * ci[0]:.0f}–{100 * ci[1]:.0f}"
 
@@ -151,8 +148,9 @@ def summary_tables(rows: Sequence[dict[str, Any]], budget_s: float | None = None
         t = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True,
                   caption=(f"success: after execution, within {SUCCESS_CM:g} cm / {SUCCESS_DEG:g}° of the goal; plan: "
                            f"found within the budget{f' ({budget_s:g} s)' if budget_s else ''}, the paper's Table 1 "
-                           f"rate; no retry: success with no missed step tried again; [95% Wilson]; time (median/mean) and samples over found plans; flips (goals on "
-                           f"the opposite face) counted apart: successes/trials"),
+                           f"rate; no retry: success with no missed step tried again; [95% Wilson]; time "
+                           f"(median/mean) and samples over found plans; flips (goals on the opposite face) "
+                           f"counted apart: successes/trials"),
                   caption_justify="left")
         for col in ("skel.", "sampler", "n", "success %", "no retry %", "plan %", "time s", "samples", "flips"):
             t.add_column(col, justify="left" if col in ("skel.", "sampler") else "right", no_wrap=True)

@@ -35,6 +35,7 @@ from ..errors import RpoError
 from . import paper
 from .multistep_records import MODES
 from .multistep_summary import summarise
+from .single_step import _pct
 from .report_claims import _first, _signed, claims, multistep_role
 from .report_plots import plot_failures, plot_fig4, plot_noise, plot_planning_time, plot_shapes, plot_table1
 from .report_results import Results, load_results
@@ -44,10 +45,6 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(str(c).replace("|", "\\|").replace("\n", " ") for c in r) + " |" for r in rows]
     return "\n".join(lines)
-
-
-def _pct1(v: float | None) -> str:
-    return "-" if v is None else f"{100 * v:.1f}"
 
 
 def _pp(rate: float | None, ci: Sequence[float]) -> str:
@@ -143,7 +140,7 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
             pe = paper.TABLE1.get((role, r["skeleton"])) if role else None
             t.append(["→".join(r["skeleton"]), r["sampler"], r["trials"], _pp(r["plan_found_rate"], r["plan_found_ci95"]),
                       _paper_rate(pe), _pp(r["success_rate"], r["success_ci95"]),
-                      _pct1(r.get("success_no_retry_rate")),
+                      _pct(r.get("success_no_retry_rate")),
                       f"{_med(r['planning_time_s'])} / {_mh(r['planning_time_s'])}",
                       "-" if pe is None else f"{pe['time_s']:.1f} ± {pe['time_s_ci']:.1f}",
                       _mh(r["samples_per_found_plan"], "{:.0f}"),
@@ -183,8 +180,8 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
                       _pp(r["plan_found_rate"], r["plan_found_ci95"]), _paper_rate(pn),
                       "-" if clean is None else _pp(clean["success_rate"], clean["success_ci95"]),
                       _pp(r["success_rate"], r["success_ci95"]),
-                      ("-" if clean is None else _pct1(clean.get("success_no_retry_rate"))) + " / "
-                      + _pct1(r.get("success_no_retry_rate")), d,
+                      ("-" if clean is None else _pct(clean.get("success_no_retry_rate"))) + " / "
+                      + _pct(r.get("success_no_retry_rate")), d,
                       f"{_med(r['planning_time_s'])} / {_mh(r['planning_time_s'])}"])
         md += [_md_table(["skeleton", "sampler", "n (noise)", "plan found % (no noise)", "plan found % (noise)",
                           "paper % (noise)", "success % (no noise)", "success % (noise)",
