@@ -434,6 +434,16 @@ class Skill(abc.ABC):
                 feasibility: Feasibility | None = None) -> ExecutionResult:
         """Execute in physics; the object moves only through frictional contact."""
 
+    def refuse_subgoal(self, T_o: np.ndarray, cloud: CloudState) -> str | None:
+        """Why this skill can never move the object of ``cloud`` by ``T_o``, whatever the
+        contacts (a pull asked to tilt it, say), or ``None`` where it might.
+
+        Judged from the transform and the cloud alone, without the robot, so it is cheap:
+        the planner asks it of every node that is one step from the end, and drops the
+        nodes from which no goal pose can be reached (no sample is drawn for them). The
+        default refuses nothing."""
+        return None
+
 
 @dataclass
 class SampleContext:

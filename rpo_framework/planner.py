@@ -39,6 +39,9 @@ class PlanNode:
     parent: "PlanNode | None" = None
     step: int = -1  # skeleton step that produced this node (-1: root)
     feasibility: Feasibility | None = None
+    #: For a node of the last step's buffer: the last step's subgoals, one per desired
+    #: transform that the last skill does not refuse from this node (K, 4, 4).
+    final_subgoals: np.ndarray | None = None
 
 
 @dataclass
@@ -80,6 +83,9 @@ class PlanStats:
     planning_time_s: float = 0.0
     buffer_sizes: list[int] = field(default_factory=list)
     timed_out: bool = False
+    #: Feasible children of the last step but one that were not kept: the last skill
+    #: refuses every goal pose from them (``Skill.refuse_subgoal``).
+    dead_ends: int = 0
 
     @property
     def samples(self) -> int:
@@ -97,6 +103,7 @@ class PlanStats:
             "planning_time_s": round(self.planning_time_s, 4),
             "buffer_sizes": list(self.buffer_sizes),
             "timed_out": self.timed_out,
+            "dead_ends": self.dead_ends,
         }
 
 
@@ -159,7 +166,6 @@ def plan(
     n_steps = len(steps)
     stats = PlanStats(samples_per_step=[0] * n_steps)
     buffers: list[list[PlanNode]] = [[] for _ in range(n_steps)]
-    buffers[0].append(PlanNode(cloud=root))
     t0 = clock()
 
     def expired() -> bool:
@@ -170,6 +176,14 @@ def plan(
         stats.buffer_sizes = [len(b) for b in buffers]
         stats.timed_out = not found and reason == "timeout"
         return Plan(found=found, steps=_backtrack(final, steps) if final else [], stats=stats, reason=reason)
+
+    last_skill = steps[-1].skill
+    start = PlanNode(cloud=root)
+    if n_steps == 1:
+        start.final_subgoals, why = _reachable_subgoals(goals, root, last_skill)
+        if not len(start.final_subgoals):
+            return finish(False, None, f"{last_skill.name} cannot reach the goal from the start: {why}")
+    buffers[0].append(start)
 
     while True:
         stats.passes += 1
@@ -191,7 +205,7 @@ def plan(
                     ctx = SampleContext(step=t, last=last, rng=rng, surfaces=surfaces or {},
                                         surface_points=surface_points or {},
                                         target_surface=spec.surface_after(node.cloud),
-                                        fixed_subgoal=_final_subgoal(goals, node.cloud.T_from_root, rng) if last else None,
+                                        fixed_subgoal=_final_subgoal(node.final_subgoals, rng) if last else None,
                                         backend=backend)
                     ctx_for[id(node)] = ctx
                 reason = _failed_precondition(spec.preconditions, node.cloud, ctx)
@@ -230,6 +244,11 @@ def plan(
                                  params=params, parent=node, step=t, feasibility=feas)
                 if last:
                     return finish(True, child, "")
+                if t + 1 == n_steps - 1:
+                    child.final_subgoals, _ = _reachable_subgoals(goals, child.cloud, last_skill)
+                    if not len(child.final_subgoals):
+                        stats.dead_ends += 1
+                        continue
                 buffers[t + 1].append(child)
             if progress is not None:
                 progress({"pass": stats.passes, "step": t, "samples": stats.samples,
@@ -241,16 +260,27 @@ def plan(
 GOAL_TIE_DEG = 1.0
 
 
-def _final_subgoal(goals: np.ndarray, T_from_root: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The last step's subgoal ``T_des · T_from_root^-1`` for one of the desired transforms
-    ``goals`` (K, 4, 4, the goal's symmetric equivalents): the one that needs the smallest
-    rotation, or, among those within :data:`GOAL_TIE_DEG` of it, one drawn with ``rng``.
+def _reachable_subgoals(goals: np.ndarray, cloud: CloudState, skill: Skill) -> tuple[np.ndarray, str]:
+    """The last step's subgoals ``T_des · T_from_root^-1`` from ``cloud`` for the desired
+    transforms ``goals`` (K, 4, 4, the goal's symmetric equivalents) that ``skill`` does not
+    refuse (:meth:`~rpo_framework.interfaces.Skill.refuse_subgoal`), and, when it refuses
+    them all, its reason for the first."""
+    T = goals @ invert(cloud.T_from_root)
+    reasons = [skill.refuse_subgoal(Ti, cloud) for Ti in T]
+    keep = [i for i, r in enumerate(reasons) if r is None]
+    return T[keep], "" if keep else str(reasons[0])
+
+
+def _final_subgoal(subgoals: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One of a node's last-step subgoals (K, 4, 4, :func:`_reachable_subgoals`): the one
+    that needs the smallest rotation, or, among those within :data:`GOAL_TIE_DEG` of it,
+    one drawn with ``rng``.
 
     Two equivalents of a symmetric box often need the same rotation to within a hair, and
     which is smaller then depends on a settling tilt of 1e-4 rad; they may differ in
     reachability entirely (one needs the palms where the arm cannot go), so every node
     draws among the ties and the search sees all of them."""
-    T = goals @ invert(T_from_root)
+    T = subgoals
     cos = np.clip((np.trace(T[:, :3, :3], axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
     angle = np.degrees(np.arccos(cos))
     ties = np.flatnonzero(angle <= angle.min() + GOAL_TIE_DEG)

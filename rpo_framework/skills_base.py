@@ -388,6 +388,11 @@ class PalmSkill(Skill):
         """
         raise NotImplementedError
 
+    def refuse_subgoal(self, T_o: np.ndarray, cloud: CloudState) -> str | None:
+        """The reason :meth:`object_keyframes` gives for ``T_o``, or ``None``."""
+        keyframes = self.object_keyframes(np.asarray(T_o, float), cloud, None)
+        return keyframes if isinstance(keyframes, str) else None
+
     # ------------------------------------------------------------------ motion
 
     def press(self, robot: Robot, arm: str) -> float:

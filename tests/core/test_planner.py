@@ -140,8 +140,64 @@ def test_last_step_draws_among_goal_alternatives_that_tie():
     b = make_transform(rotation_about([1, 0, 0], np.radians(98.0 + 1e-4)), [0.1, 0, 0])
     far = make_transform(rotation_about([0, 0, 1], np.radians(150.0)), [0.1, 0, 0])
     rng = np.random.default_rng(0)
-    picks = [_final_subgoal(np.stack([a, b, far]), np.eye(4), rng) for _ in range(40)]
+    picks = [_final_subgoal(np.stack([a, b, far]), rng) for _ in range(40)]
     hits = {int(np.argmin([np.abs(p - g).max() for g in (a, b, far)])) for p in picks}
     assert hits == {0, 1}
     near = make_transform(rotation_about([0, 1, 0], np.radians(10.0)), [0.1, 0, 0])
-    assert all(np.allclose(_final_subgoal(np.stack([a, near]), np.eye(4), rng), near) for _ in range(10))
+    assert all(np.allclose(_final_subgoal(np.stack([a, near]), rng), near) for _ in range(10))
+
+
+class Refusing(PlanarSkill):
+    """A planar skill that refuses the subgoals ``refuse(T_o)`` names (and records any it is
+    asked to check anyway)."""
+
+    def __init__(self, refuse, **kw):
+        super().__init__(**kw)
+        self.refuse, self.checked_refused = refuse, 0
+
+    def refuse_subgoal(self, T_o, cloud):
+        return "refused" if self.refuse(T_o) else None
+
+    def feasible(self, params, cloud, backend):
+        self.checked_refused += int(self.refuse(params.T_o))
+        return super().feasible(params, cloud, backend)
+
+
+def _yaw(T):
+    return abs(float(np.arctan2(T[1, 0], T[0, 0])))
+
+
+def test_nodes_the_last_skill_cannot_finish_are_not_kept():
+    """A child of the last step but one from which the last skill refuses every goal pose
+    is dropped and counted; the last step never samples for such a node."""
+    last = Refusing(lambda T: _yaw(T) > 0.1)
+    steps = [StepSpec(skill=PlanarSkill(), sampler=RandomPlanarSampler(angle=0.5)),
+             StepSpec(skill=last, sampler=RandomPlanarSampler())]
+    result = plan(cube_cloud(), se2_transform(0.05, 0.0, 0.0), steps, None, k_max=10, timeout_s=10,
+                  rng=np.random.default_rng(0))
+    assert result.found
+    assert result.stats.dead_ends > 0 and result.stats.as_dict()["dead_ends"] == result.stats.dead_ends
+    assert last.checked_refused == 0 and last.calls > 0
+    assert _yaw(result.steps[-1].params.T_o) <= 0.1
+
+
+def test_a_goal_the_only_skill_refuses_fails_at_once_with_its_reason():
+    steps = [StepSpec(skill=Refusing(lambda T: _yaw(T) > 0.1), sampler=RandomPlanarSampler())]
+    result = plan(cube_cloud(), se2_transform(0.05, 0.0, 1.0), steps, None, k_max=10, timeout_s=10,
+                  rng=np.random.default_rng(0))
+    assert not result.found and not result.stats.timed_out
+    assert result.reason == "planar cannot reach the goal from the start: refused"
+    assert result.stats.samples == 0
+
+
+def test_last_step_aims_only_at_goal_poses_the_skill_does_not_refuse():
+    """The goal equivalent nearest in rotation is refused (it needs +x motion here): the
+    plan ends at the other one."""
+    T_near = se2_transform(0.1, 0.0, np.radians(10))
+    T_far = se2_transform(-0.1, 0.0, np.radians(170))
+    steps = [StepSpec(skill=Refusing(lambda T: T[0, 3] > 0.05), sampler=RandomPlanarSampler())]
+    result = plan(cube_cloud(), T_near, steps, None, k_max=3, timeout_s=5, rng=np.random.default_rng(3),
+                  goal_alternatives=[T_far])
+    assert result.found
+    cm, deg = pose_error(result.total_transform(), T_far)
+    assert cm < 1e-6 and deg < 1e-6

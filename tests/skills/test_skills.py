@@ -171,6 +171,10 @@ def test_missing_or_bad_contacts_are_refused(scene):
     tilted = SkillParams(T_o=make_transform(rotation_about([1, 0, 0], 0.5)), T_pc={"right": _top_contact(backend)})
     f = _skill("pull_right").feasible(tilted, cloud, backend)
     assert not f.ok and f.mode == FailureMode.INFEASIBLE_PATH and "not planar" in f.reason
+    # the same refusal without the robot, as the planner asks it of nodes one step from the end
+    assert "not planar" in _skill("pull_right").refuse_subgoal(tilted.T_o, cloud)
+    assert _skill("pull_right").refuse_subgoal(se2_transform(0.05, 0.0, 2.5), cloud) is None
+    assert _skill("grasp_reorient").refuse_subgoal(tilted.T_o, cloud) is None
 
 
 def test_antipodal_angles():
