@@ -8,7 +8,9 @@ last step ``T_o`` is replaced by the analytic ``T_des · (∏ T_o)^-1``; when th
 symmetric, ``T_des`` is whichever of the equivalent desired transforms asks the least
 rotation of that step), the skill checks
 FeasibleMotion in two stages, and a feasible child (the cloud moved by ``T_o``) joins
-``B_{t+1}``. A feasible last step ends the search; the plan is read back along the parents.
+``B_{t+1}``; a child bound for ``B_T`` joins it only when the last skill refuses not every
+desired transform from it (:meth:`~rpo_framework.interfaces.Skill.refuse_subgoal`: a pull
+cannot tilt), and the last step aims only at those it does not refuse. A feasible last step ends the search; the plan is read back along the parents.
 When a pass ends without a plan the search starts again at step 1, so new start clouds keep
 entering the buffers, until the timeout.
 
