@@ -15,7 +15,9 @@ When a pass ends without a plan the search starts again at step 1, so new start 
 entering the buffers, until the timeout.
 
 Samplers are asked for batches: the ``K_max`` pops of one step are grouped by node and each
-node's proposals come from one ``sample(..., n)`` call.
+node's proposals come from one ``sample(..., n)`` call. The statistics count the samples as
+Algorithm 1 draws them, one at a time: the pass that finds the plan counts the last step's
+pops up to the feasible one, not the rest of its batch.
 """
 
 from __future__ import annotations
@@ -88,6 +90,9 @@ class PlanStats:
     #: Feasible children of the last step but one that were not kept: the last skill
     #: refuses every goal pose from them (``Skill.refuse_subgoal``).
     dead_ends: int = 0
+    #: Proposals the samplers returned (more than the samples where ``dead_end_oversample``
+    #: asks for more than it keeps).
+    proposals: int = 0
 
     @property
     def samples(self) -> int:
@@ -106,6 +111,7 @@ class PlanStats:
             "buffer_sizes": list(self.buffer_sizes),
             "timed_out": self.timed_out,
             "dead_ends": self.dead_ends,
+            "proposals": self.proposals,
         }
 
 
@@ -135,6 +141,7 @@ def plan(
     *,
     k_max: int = 10,
     timeout_s: float = 300.0,
+    dead_end_oversample: int = 1,
     rng: np.random.Generator | None = None,
     surfaces: dict[str, Any] | None = None,
     surface_points: dict[str, np.ndarray] | None = None,
@@ -150,6 +157,9 @@ def plan(
         steps: one :class:`StepSpec` per skeleton step.
         backend: handed to skills for FeasibleMotion (and to privileged samplers).
         k_max: maximum samples per step per pass.
+        dead_end_oversample: on the last step but one, ask the sampler for this many times
+            the proposals a node needs and keep first those whose child the last skill can
+            finish (not a dead end); 1: the proposals as they come.
         timeout_s: wall-clock budget; the search returns a failure when it is spent.
         rng: the only source of randomness (buffer pops; handed to samplers).
         progress: called after every step of every pass with a dict of counters.
@@ -200,8 +210,9 @@ def plan(
             popped = [buffers[t][i] for i in picks]
             ctx_for: dict[int, SampleContext] = {}
             wanted: dict[int, int] = {}
-            order: list[PlanNode] = []
-            for node in popped:
+            order: list[tuple[int, PlanNode]] = []  # (pop index, node) of the pops that pass
+            refused: list[int] = []  # pop indices whose node fails a precondition
+            for k, node in enumerate(popped):
                 ctx = ctx_for.get(id(node))
                 if ctx is None:
                     ctx = SampleContext(step=t, last=last, rng=rng, surfaces=surfaces or {},
@@ -214,17 +225,25 @@ def plan(
                 stats.samples_per_step[t] += 1
                 if reason is not None:
                     stats.failures[FailureMode.PRECONDITION] += 1
+                    refused.append(k)
                     continue
                 wanted[id(node)] = wanted.get(id(node), 0) + 1
-                order.append(node)
+                order.append((k, node))
             # One batched sampler call per distinct node.
             proposals: dict[int, list[SkillParams]] = {}
-            for node in {id(n): n for n in order}.values():
+            ahead = t == n_steps - 2 and dead_end_oversample > 1
+            for node in {id(n): n for _, n in order}.values():
+                ctx, n_want = ctx_for[id(node)], wanted[id(node)]
                 ts = clock()
-                got = list(spec.sampler.sample(node.cloud, spec.skill, ctx_for[id(node)], wanted[id(node)]))
+                if ahead:
+                    got = _finishable_proposals(spec, node.cloud, ctx, n_want, dead_end_oversample, goals, last_skill,
+                                                stats)
+                else:
+                    got = list(spec.sampler.sample(node.cloud, spec.skill, ctx, n_want))
+                    stats.proposals += len(got)
                 stats.sampling_time_s += clock() - ts
-                proposals[id(node)] = got[: wanted[id(node)]]
-            for node in order:
+                proposals[id(node)] = got[:n_want]
+            for k, node in order:
                 if expired():
                     return finish(False, None, "timeout")
                 queue = proposals[id(node)]
@@ -245,6 +264,10 @@ def plan(
                 child = PlanNode(cloud=node.cloud.transformed(params.T_o, surface=ctx_for[id(node)].target_surface),
                                  params=params, parent=node, step=t, feasibility=feas)
                 if last:
+                    # Algorithm 1 draws one sample at a time and stops at the first feasible
+                    # last step: the pops after this one were batched but never drawn
+                    stats.samples_per_step[t] -= k_max - (k + 1)
+                    stats.failures[FailureMode.PRECONDITION] -= sum(i > k for i in refused)
                     return finish(True, child, "")
                 if t + 1 == n_steps - 1:
                     child.final_subgoals, _ = _reachable_subgoals(goals, child.cloud, last_skill)
@@ -271,6 +294,28 @@ def _reachable_subgoals(goals: np.ndarray, cloud: CloudState, skill: Skill) -> t
     reasons = [skill.refuse_subgoal(Ti, cloud) for Ti in T]
     keep = [i for i, r in enumerate(reasons) if r is None]
     return T[keep], "" if keep else str(reasons[0])
+
+
+def _finishable_proposals(spec: StepSpec, cloud: CloudState, ctx: SampleContext, n: int, oversample: int,
+                          goals: np.ndarray, last_skill: Skill, stats: PlanStats) -> list[SkillParams]:
+    """``n`` proposals for the last step but one from ``cloud``, those from whose child the
+    last skill refuses not every goal pose first: the sampler is asked for batches of ``n``,
+    ``n``, ``2n``, ``4n``, ... until ``n`` such proposals are in hand or ``oversample · n``
+    were drawn; the rest are filled with the others in the order they came."""
+    good: list[SkillParams] = []
+    other: list[SkillParams] = []
+    drawn, batch = 0, n
+    while len(good) < n and drawn < oversample * n:
+        got = list(spec.sampler.sample(cloud, spec.skill, ctx, min(batch, oversample * n - drawn)))
+        if not got:
+            break
+        drawn += len(got)
+        stats.proposals += len(got)
+        for p in got:
+            child = cloud.transformed(p.T_o, surface=ctx.target_surface)
+            (good if len(_reachable_subgoals(goals, child, last_skill)[0]) else other).append(p)
+        batch = max(n, drawn)
+    return (good + other)[:n]
 
 
 def _final_subgoal(subgoals: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -124,6 +124,7 @@ class Session:
         self.T_des, self.T_des_equivalent = T_des, goals[1:]
         p = self.task.planner
         result = run_planner(root, T_des, self.steps, self.backend, k_max=p.k_max, timeout_s=p.timeout_s,
+                             dead_end_oversample=p.dead_end_oversample,
                              rng=np.random.default_rng(self.seed), surfaces={s.name: s for s in self.task.surfaces},
                              surface_points=obs.surface_points, progress=progress, goal_alternatives=goals[1:])
         return result, obs, T_des
@@ -227,6 +228,7 @@ class Session:
         is what has happened to the object since the first observation."""
         ex, p = self.task.execution, self.task.planner
         return run_planner(now, self.T_des @ invert(T_now), self.steps[start:], self.backend, k_max=p.k_max,
+                           dead_end_oversample=p.dead_end_oversample,
                            goal_alternatives=[T @ invert(T_now) for T in self.T_des_equivalent],
                            timeout_s=min(ex.replan_timeout_s, p.timeout_s),
                            rng=np.random.default_rng(self.seed + 1000 * replans),

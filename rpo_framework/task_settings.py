@@ -22,6 +22,10 @@ _Seconds = Annotated[float, Field(gt=0, le=MAX_TIMEOUT_S)]
 class PlannerSettings(_Model):
     k_max: int = Field(10, ge=1, le=1000)
     timeout_s: _Seconds = 300.0
+    #: On the last step but one, up to this many proposals are asked for per sample kept,
+    #: until enough are in hand whose result the last skill can finish (they come first;
+    #: ``rpo_framework.planner.plan``); 1: the proposals as they come.
+    dead_end_oversample: int = Field(32, ge=1, le=1000)
     seed: int = Field(0, ge=0, le=2**63 - 1)
 
 

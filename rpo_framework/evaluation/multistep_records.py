@@ -23,7 +23,7 @@ OUTCOMES = ("success", "no_plan", "step_missed", "off_goal", "crashed")
 #: Per-trial CSV columns, in order (JSON-encoded where a value is a list or a mapping).
 CSV_FIELDS = ["shape", "skeleton", "skills", "sampler", "sampler_name", "settings", "seed", "noise", "flip",
               "object", "budget_s", "backend", "plan_found", "success", "outcome", "failed_step", "failed_skill", "exec_reason",
-              "planning_time_s", "samples", "samples_per_step", "dead_ends", "failures", "failures_by_step", "pose_error_cm",
+              "planning_time_s", "samples", "samples_per_step", "proposals", "dead_ends", "failures", "failures_by_step", "pose_error_cm",
               "pose_error_deg", "steps_executed", "contact_lost", "replans", "retries", "wall_s", "error"]
 #: Columns that measure time, not outcome (they differ between otherwise identical runs).
 TIMING_FIELDS = ("planning_time_s", "wall_s")

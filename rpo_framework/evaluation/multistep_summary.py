@@ -106,6 +106,10 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "samples_per_found_plan": _mean_half(r["samples"] for r in found),
             "samples_per_failed_search": _mean_half(r["samples"] for r in rs if not r["plan_found"]),
             "samples_all": _mean_half(r["samples"] for r in rs),
+            # what the samplers returned, more than the samples where the planner oversamples
+            # the last step but one (planner.dead_end_oversample); 0 in records that predate it
+            "proposals_per_found_plan": _mean_half(int(r.get("proposals") or 0) for r in found),
+            "dead_ends_per_found_plan": _mean_half(int(r.get("dead_ends") or 0) for r in found),
             "pose_error_cm": _mean_half(r["pose_error_cm"] for r in ok),
             "pose_error_deg": _mean_half(r["pose_error_deg"] for r in ok),
             "failures": {m: int(modes[m]) for m in MODES if modes[m]},

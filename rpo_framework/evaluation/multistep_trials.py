@@ -78,7 +78,7 @@ def _base_record(job: MultistepJob) -> dict[str, Any]:
             "noise": job.noise is not None, "flip": False, "object": {}, "budget_s": float(job.budget_s),
             "backend": job.backend, "plan_found": False, "success": False, "outcome": "crashed", "failed_step": None,
             "failed_skill": "",
-            "exec_reason": "", "planning_time_s": None, "samples": 0, "samples_per_step": [], "dead_ends": 0, "failures": {},
+            "exec_reason": "", "planning_time_s": None, "samples": 0, "samples_per_step": [], "proposals": 0, "dead_ends": 0, "failures": {},
             "failures_by_step": [], "pose_error_cm": None, "pose_error_deg": None, "steps_executed": 0,
             "contact_lost": False, "replans": 0, "retries": 0, "wall_s": 0.0, "error": ""}
 
@@ -107,7 +107,7 @@ def run_trial(job: MultistepJob) -> dict[str, Any]:
         stats = d.get("stats") or {}
         rec.update(plan_found=d["plan_found"], success=d["success"], planning_time_s=d["planning_time_s"],
                    samples=int(d["samples"] or 0), samples_per_step=list(stats.get("samples_per_step") or []),
-                   dead_ends=int(stats.get("dead_ends") or 0),
+                   proposals=int(stats.get("proposals") or 0), dead_ends=int(stats.get("dead_ends") or 0),
                    failures={m: int(v) for m, v in (d["failures"] or {}).items() if v},
                    pose_error_cm=d["pose_error_cm"], pose_error_deg=d["pose_error_deg"],
                    steps_executed=len(d["executed"]), replans=replan_count(d["replans"]),

@@ -28,7 +28,7 @@ MAX_RESULT_BYTES = 512 << 20
 _BOOL = {"true": True, "false": False, "1": True, "0": False, "": False}
 _JSON_FIELDS = ("skills", "settings", "object", "samples_per_step", "failures", "failures_by_step")
 _NUM_FIELDS = ("planning_time_s", "pose_error_cm", "pose_error_deg", "wall_s", "budget_s")
-_INT_FIELDS = ("seed", "samples", "dead_ends", "steps_executed", "replans", "retries")
+_INT_FIELDS = ("seed", "samples", "proposals", "dead_ends", "steps_executed", "replans", "retries")
 _OPT_INT_FIELDS = ("failed_step",)
 
 

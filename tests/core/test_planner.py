@@ -7,7 +7,7 @@ import pytest
 
 from doubles import PlanarSkill, RandomPlanarSampler, RightHalf, SlowSampler
 from rpo_framework.geometry import pose_error, se2_transform
-from rpo_framework.interfaces import CloudState, FailureMode
+from rpo_framework.interfaces import CloudState, FailureMode, SkillParams
 from rpo_framework.planner import StepSpec, plan
 
 
@@ -201,3 +201,58 @@ def test_last_step_aims_only_at_goal_poses_the_skill_does_not_refuse():
     assert result.found
     cm, deg = pose_error(result.total_transform(), T_far)
     assert cm < 1e-6 and deg < 1e-6
+
+
+class EveryFifthStraight(RandomPlanarSampler):
+    """Moves of which only every fifth keeps the yaw (the others turn 0.5 rad)."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.drawn = 0
+
+    def sample(self, cloud, skill, context, n):
+        out = []
+        for p in super().sample(cloud, skill, context, n):
+            self.drawn += 1
+            th = 0.0 if self.drawn % 5 == 0 else 0.5
+            out.append(SkillParams(T_o=se2_transform(*p.T_o[:2, 3], th), T_pc=p.T_pc))
+        return out
+
+
+@pytest.mark.parametrize("oversample", [1, 5])
+def test_dead_end_oversample_keeps_finishable_proposals_first(oversample):
+    """On the last step but one the planner asks for up to ``dead_end_oversample`` times the
+    proposals and keeps first those the last skill can finish from: with one in five
+    finishable and up to five times as many asked, no feasible child is a dead end."""
+    first = EveryFifthStraight(step=0.05)
+    steps = [StepSpec(skill=PlanarSkill(), sampler=first),
+             StepSpec(skill=Refusing(lambda T: _yaw(T) > 0.1), sampler=RandomPlanarSampler())]
+    result = plan(cube_cloud(), se2_transform(0.02, 0.0, 0.0), steps, None, k_max=10, timeout_s=10,
+                  rng=np.random.default_rng(0), dead_end_oversample=oversample)
+    assert result.found
+    # asked in batches of n, n, 2n, ... until n finishable are in hand or 5n were drawn
+    if oversample == 5:
+        assert first.batches[:4] == [10, 10, 20, 10]
+    else:
+        assert first.batches[0] == 10
+    assert result.stats.proposals >= first.drawn
+    if oversample == 5:
+        assert result.stats.dead_ends == 0
+    else:
+        assert result.stats.dead_ends > 0
+    assert _yaw(result.steps[0].params.T_o) == 0.0
+
+
+def test_samples_stop_at_the_feasible_last_step():
+    """Samples are counted as Algorithm 1 draws them, one at a time: the pass that finds the
+    plan counts the last step's pops up to the feasible one, not the rest of its batch."""
+    T_des = se2_transform(0.05, 0.0, 0.0)
+    at_once = plan(cube_cloud(), T_des, specs(1), None, k_max=10, timeout_s=5, rng=np.random.default_rng(0))
+    assert at_once.found and at_once.stats.samples == 1
+    steps = [StepSpec(skill=PlanarSkill(fail_pattern=[FailureMode.COLLIDING_START, FailureMode.COLLIDING_GOAL, None]),
+                      sampler=RandomPlanarSampler())]
+    third = plan(cube_cloud(), T_des, steps, None, k_max=10, timeout_s=5, rng=np.random.default_rng(0))
+    assert third.found and third.stats.samples == 3 and sum(third.stats.failures.values()) == 2
+    # an earlier step keeps all its pops: its feasible children all join the next buffer
+    two = plan(cube_cloud(), T_des, specs(2), None, k_max=10, timeout_s=5, rng=np.random.default_rng(0))
+    assert two.found and two.stats.samples_per_step == [10, 1]

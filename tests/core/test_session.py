@@ -14,6 +14,7 @@ from rpo_framework.planner import Plan, PlanStats, PlanStep
 from rpo_framework.geometry import make_transform
 from rpo_framework.session import Session, locate, top_face
 from rpo_framework.task import ExecutionSettings
+from rpo_framework.task_settings import PlannerSettings
 
 
 def _cloud(offset=0.0):
@@ -41,7 +42,7 @@ def _session(monkeypatch, results, replan_found, seen=(), **execution):
     x offsets ``seen`` (m from the planned start; the last one thereafter)."""
     names = [f"s{i}" for i in range(len(results))]
     skills = [_Skill(n, r) for n, r in zip(names, results)]
-    task = SimpleNamespace(execution=ExecutionSettings(**execution), planner=SimpleNamespace(timeout_s=5, k_max=2),
+    task = SimpleNamespace(execution=ExecutionSettings(**execution), planner=PlannerSettings(timeout_s=5, k_max=2),
                            surfaces=[], object=SimpleNamespace(start=SimpleNamespace(surface="table")))
     backend = SimpleNamespace(render=lambda: None, observe=None)
     steps = [SimpleNamespace(skill=s) for s in skills]
