@@ -391,6 +391,7 @@ def eval_multistep(
         executor: str = typer.Option("local", help="local | ray"),
         address: Optional[str] = typer.Option(None, help="Ray cluster address (default: a local Ray instance)."),
         out_dir: Optional[Path] = typer.Option(None, "--out", help="Output folder (default runs/multistep-<time>/)."),
+        resume: bool = typer.Option(False, "--resume", help="Keep the trials already in --out (an earlier run of the same command, also one that was stopped) and run only the others."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout.")) -> None:
     """The paper's multi-step protocol (Table 1): success, plan found, planning time, samples, failures; CSV and JSON."""
     from .evaluation.multistep import command_line, multistep_command, to_json
@@ -399,7 +400,7 @@ def eval_multistep(
     kwargs = dict(skeletons=skeletons, samplers=sampler, ablations=ablation, overrides=set_ or [], trials=trials,
                   seed=seed, budget_s=budget_s, workers=workers, backend=backend, noise=noise, noise_set=noise_set or [],
                   shapes=shapes, ranges=range_ or [], executor=executor, address=address, out_dir=out_dir,
-                  command=command_line())
+                  command=command_line(), resume=resume)
     summary = _eval_summary(multistep_command, to_json, as_json, **kwargs)
     if summary is None:
         return

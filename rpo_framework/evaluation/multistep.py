@@ -49,7 +49,7 @@ from typing import Any, Iterable, Sequence
 from ..errors import RpoError
 from ..trial import SUCCESS_CM, SUCCESS_DEG
 from .multistep_executors import run_multistep
-from .multistep_records import BUDGET_S, CSV_FIELDS, FIRST_SEED, TRIALS, write_trials
+from .multistep_records import BUDGET_S, CSV_FIELDS, FIRST_SEED, TRIALS, trial_key, write_trials
 from .multistep_summary import summarise
 from .multistep_trials import make_jobs
 from .problems import SHAPES, SKELETONS, SKIPPED, shape_ranges, skeleton_skills
@@ -148,9 +148,12 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
                       noise: bool = False, noise_set: Iterable[str] = (), shapes: Iterable[str] | None = None,
                       ranges: Iterable[str] = (), executor: str = "local", address: str | None = None,
                       out_dir: str | Path | None = None, command: str | None = None, console: Any = None,
-                      extra_csv: str | Path | None = None) -> dict[str, Any]:
+                      extra_csv: str | Path | None = None, resume: bool = False) -> dict[str, Any]:
     """``rpo eval multistep``: check the options, run the trials (with a progress bar on
-    ``console`` when given), write the files; returns the summary (``summary.json``)."""
+    ``console`` when given), write the files; returns the summary (``summary.json``).
+    ``resume``: ``out_dir`` may hold the trials of an earlier run of the same command (its
+    ``trials.jsonl``, also of a run that was stopped); those are kept and only the others
+    are run."""
     from .. import __version__
     from ..registry import get_registry
 
@@ -181,8 +184,17 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"multistep-{time.strftime('%Y%m%d-%H%M%S')}"
     if out.exists() and not out.is_dir():
         raise RpoError(f"--out {out} is a file, not a folder")
-    if (out / "summary.json").exists() or (out / "trials.jsonl").exists():
-        raise RpoError(f"--out {out} already holds multi-step results; give another folder")
+    before: list[dict[str, Any]] = []
+    wall_before = None
+    if resume:
+        before = resumable_trials(out, jobs)
+        wall_before = _previous_wall(out)
+    elif (out / "summary.json").exists() or (out / "trials.jsonl").exists():
+        raise RpoError(f"--out {out} already holds multi-step results; give another folder, or --resume to "
+                       "finish that run")
+    all_jobs = jobs
+    done_keys = {trial_key(r) for r in before}
+    jobs = [j for j in all_jobs if job_key(j) not in done_keys]
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -198,8 +210,14 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "protocol": protocol,
         "samplers": [{"label": s.label, "sampler": s.sampler, "settings": dict(s.settings), "source": s.source}
                      for s in specs]}
+    if resume:  # rewritten: a run that was stopped may have left half a line
+        with (out / "trials.jsonl").open("w") as f:
+            f.writelines(json.dumps(_jsonable({k: r.get(k) for k in CSV_FIELDS})) + "\n" for r in before)
     live = (out / "trials.jsonl").open("a")
     wins: dict[str, list[int]] = {s.label: [0, 0, 0] for s in specs}
+    for r in before:
+        w = wins[r["sampler"]]
+        w[0], w[1], w[2] = w[0] + int(bool(r["success"])), w[1] + int(bool(r["plan_found"])), w[2] + 1
     t0 = time.perf_counter()
     records: list[dict[str, Any]] = []
     interrupted = False
@@ -213,17 +231,22 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
         w[1] += int(bool(rec["plan_found"]))
         w[2] += 1
         if console is not None:
-            prog.update(bar, completed=done, info=", ".join(f"{k} {a}/{b}/{n}" for k, (a, b, n) in wins.items()))
+            prog.update(bar, completed=len(before) + done, info=", ".join(f"{k} {a}/{b}/{n}" for k, (a, b, n) in wins.items()))
 
     try:
-        if console is None:
+        if not jobs:
+            records_sorted = []
+        elif console is None:
             records_sorted = run_multistep(jobs, workers=workers, executor=executor, address=address, on_trial=on_trial)
         else:
             from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
             from ..progress import progress
 
-            console.print(f"{len(jobs)} trials: {', '.join(shp)} × {', '.join(sks)} × {', '.join(s.label for s in specs)}, "
+            if before:
+                console.print(f"--resume: {len(before)} of {len(all_jobs)} trials are in {out}/trials.jsonl "
+                              f"already; {len(jobs)} to run")
+            console.print(f"{len(all_jobs)} trials: {', '.join(shp)} × {', '.join(sks)} × {', '.join(s.label for s in specs)}, "
                           f"seeds {seed}–{seed + trials - 1}, budget {budget_s:g} s"
                           f"{', depth noise' if ns else ''}, {workers} workers ({executor}); results in {out}/")
             for s in skipped:
@@ -231,7 +254,7 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
             with progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                           TextColumn("{task.fields[info]} (success/plan/n)"), TimeElapsedColumn(), TimeRemainingColumn(),
                           console=console) as prog:
-                bar = prog.add_task("trials", total=len(jobs), info="")
+                bar = prog.add_task("trials", total=len(all_jobs), completed=len(before), info="")
                 records_sorted = run_multistep(jobs, workers=workers, executor=executor, address=address,
                                                on_trial=on_trial)
     except RpoError:
@@ -243,11 +266,15 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
         raise
     except KeyboardInterrupt:
         interrupted = True
-        rank = {(j.shape, j.skeleton, j.seed, j.spec.label): j.index for j in jobs}
-        records_sorted = sorted(records, key=lambda r: rank.get((r["shape"], r["skeleton"], r["seed"], r["sampler"]), 0))
+        records_sorted = list(records)
     finally:
         live.close()
+    rank = {job_key(j): j.index for j in all_jobs}
+    records_sorted = sorted([*before, *records_sorted], key=lambda r: rank.get(trial_key(r), 0))
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
+    if resume:
+        summary["resumed_trials"] = len(before)
+        summary["wall_s_before"] = wall_before
     summary["interrupted"] = interrupted
     summary["rows"] = summarise(records_sorted)
     crashed = [r for r in records_sorted if r["error"]]
@@ -269,3 +296,56 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
 
 def to_json(summary: dict[str, Any]) -> str:
     return json.dumps(_jsonable(summary), indent=2)
+
+
+def job_key(job: Any) -> tuple:
+    """The :func:`trial_key` of the record a job will give."""
+    return (str(job.shape), str(job.skeleton), str(job.spec.label), int(job.seed), job.noise is not None)
+
+
+def resumable_trials(out: Path, jobs: Sequence[Any]) -> list[dict[str, Any]]:
+    """The trial records in ``out/trials.jsonl`` for ``--resume``: each must be one of
+    ``jobs`` (same shape, skeleton, sampler, seed and noise), planned with the same budget,
+    backend and sampler settings; a last line cut short by a stopped run is dropped.
+    Anything else is an :class:`RpoError` that says what differs."""
+    path = out / "trials.jsonl"
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    want = {job_key(j): j for j in jobs}
+    kept: dict[tuple, dict[str, Any]] = {}
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+            key = trial_key(rec)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            if i == len(lines) - 1:
+                break  # the run was stopped while writing it
+            raise RpoError(f"--resume: {path} line {i + 1} is not a trial record") from None
+        job = want.get(key)
+        if job is None:
+            raise RpoError(f"--resume: {path} holds a trial this command does not ask for ({key[0]} {key[1]}, "
+                           f"sampler {key[2]!r}, seed {key[3]}{', noise' if key[4] else ''}); resume with the command "
+                           f"that started the run (summary.json or the first lines of its output)")
+        differs = [name for name, a, b in (("budget", float(rec.get("budget_s") or 0), float(job.budget_s)),
+                                             ("backend", rec.get("backend"), job.backend),
+                                             ("sampler settings", dict(rec.get("settings") or {}),
+                                              json.loads(json.dumps(_jsonable(dict(job.spec.settings))))))
+                   if a != b]
+        if differs:
+            raise RpoError(f"--resume: {path} line {i + 1} was planned with another {', '.join(differs)} than this "
+                           f"command asks for; resume with the command that started the run")
+        kept[key] = rec
+    return list(kept.values())
+
+
+def _previous_wall(out: Path) -> float | None:
+    """The wall time an earlier run of ``out`` recorded (its own and any it resumed), if any."""
+    try:
+        old = json.loads((out / "summary.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    own, prev = old.get("wall_s"), old.get("wall_s_before")
+    return None if own is None else round(float(own) + float(prev or 0.0), 1)

@@ -225,9 +225,37 @@ def test_cli_out_that_holds_results_is_refused(capsys, tmp_path):
     assert one_error(code, err, "already holds multi-step results"), err
 
 
+def test_resume_keeps_the_trials_of_the_same_command_and_refuses_others(tmp_path):
+    from rpo_framework.evaluation.multistep_trials import _base_record
+
+    specs = [SamplerSpec("heuristic", "heuristic", key="heuristic")]
+    jobs, _ = make_jobs(["cuboid"], ["PG"], specs, trials=3, seed=1001, budget_s=60.0, backend="pybullet", noise=None,
+                        ranges={})
+    recs = [dict(_base_record(j), outcome="success", success=True) for j in jobs[:2]]
+    path = tmp_path / "trials.jsonl"
+    # a stopped run: the second record cut short
+    path.write_text(json.dumps(recs[0]) + "\n" + json.dumps(recs[1])[:40])
+    kept = ms.resumable_trials(tmp_path, jobs)
+    assert [r["seed"] for r in kept] == [1001]
+    assert ms.resumable_trials(tmp_path / "none", jobs) == []
+    # trials of another command: another seed range, another budget
+    path.write_text(json.dumps(recs[0]) + "\n")
+    later, _ = make_jobs(["cuboid"], ["PG"], specs, trials=3, seed=1002, budget_s=60.0, backend="pybullet",
+                         noise=None, ranges={})
+    with pytest.raises(RpoError, match="does not ask for .*seed 1001"):
+        ms.resumable_trials(tmp_path, later)
+    slower, _ = make_jobs(["cuboid"], ["PG"], specs, trials=3, seed=1001, budget_s=30.0, backend="pybullet",
+                          noise=None, ranges={})
+    with pytest.raises(RpoError, match="another budget"):
+        ms.resumable_trials(tmp_path, slower)
+    path.write_text("not json\n" + json.dumps(recs[0]) + "\n")
+    with pytest.raises(RpoError, match="line 1 is not a trial record"):
+        ms.resumable_trials(tmp_path, jobs)
+
+
 def test_help_of_both_commands(capsys):
     for cmd, words in (("multistep", ("--skeletons", "--sampler", "--noise", "--shapes", "--range", "--executor",
-                                      "--budget-s", "--workers", "--trials", "--seed", "--out")),
+                                      "--budget-s", "--workers", "--trials", "--seed", "--out", "--resume")),
                        ("report", ("RESULTS", "--out", "--title"))):
         code, out, _ = cli(capsys, "eval", cmd, "--help")
         assert code == 0 and all(w in out for w in words), out
@@ -307,6 +335,26 @@ def test_two_problem_run_files_report_and_worker_independence(two_problems, tmp_
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     for p in pngs:
         assert f"report-plots/{p.name}" in text
+
+
+@pytest.mark.slow
+def test_a_stopped_run_resumed_gives_the_full_run(two_problems, tmp_path):
+    """The first trial of the two and half a line of the second, as a stopped run leaves
+    them; ``--resume`` runs only the second and writes what the whole run wrote."""
+    w1, summary = two_problems
+    part = tmp_path / "part"
+    part.mkdir()
+    lines = (w1 / "trials.jsonl").read_text().splitlines()
+    (part / "trials.jsonl").write_text(lines[0] + "\n" + lines[1][:50])
+    r = subprocess.run([sys.executable, "-m", "rpo_framework.cli", "eval", "multistep", "--skeletons", "PG", "--sampler",
+                        "heuristic", "--trials", "2", "--seed", "1001", "--budget-s", "60", "--workers", "1", "--json",
+                        "--out", str(part), "--resume"], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    resumed = json.loads(r.stdout)
+    assert resumed["resumed_trials"] == 1 and "1 of 2 trials are in" in r.stderr
+    assert _outcomes(part / "trials.json") == _outcomes(w1 / "trials.json")
+    strip = lambda rows: [{k: v for k, v in row.items() if k != "planning_time_s"} for row in rows]
+    assert strip(resumed["rows"]) == strip(summary["rows"])
 
 
 @pytest.mark.slow
