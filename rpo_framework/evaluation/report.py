@@ -157,7 +157,11 @@ def build_report(res: Results, out_dir: Path, title: str) -> dict[str, Any]:
                "the face opposite the start's) are counted apart in the last-but-one column. *Success* is after "
                "execution, within 3 cm / 20° of the goal, with the execution's replans (at most 3: the rest of the "
                "plan anew when the object is off it, a missed step tried again); *no retry* counts the successes "
-               "that tried no missed step again.", ""]
+               "that tried no missed step again. *Samples* are counted as Algorithm 1 draws them, one at a time "
+               "(records from before 2026-12-25 counted the whole last batch of the pass that found the plan); "
+               "on the last step but one the planner may draw more proposals than it keeps "
+               "(`planner.dead_end_oversample`: those from which the last skill can reach a goal pose come first; "
+               "`proposals` in the trial records).", ""]
         md += [f"![Table 1]({rel(plot_table1(base, plots_dir / 'table1.png'))})", "",
                f"![planning time]({rel(plot_planning_time(res.records, base, plots_dir / 'planning_time.png'))})", ""]
         md += [_commands(res, _sources_of(res, lambda r: r["shape"] == "cuboid" and not r["noise"])), ""]
