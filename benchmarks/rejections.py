@@ -15,8 +15,9 @@ the last pull's rejections were "subgoal is not planar"; docs/evaluation.md).
 from __future__ import annotations
 
 import argparse
-import re
 from collections import Counter
+
+from skills import reason_key  # benchmarks/skills.py: the numbers of a reason blanked out
 
 
 def seed_range(text: str) -> list[int]:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def counted(self, params, cloud, backend, object_pose=None):
         f = feasible(self, params, cloud, backend, object_pose)
-        why = "OK" if f.ok else re.sub(r"waypoint #/#", "waypoint", re.sub(r"-?\d+(\.\d+)?", "#", f.reason or ""))
+        why = "OK" if f.ok else reason_key(f.reason)
         reasons[(self.name, why)] += 1
         return f
 
