@@ -10,8 +10,8 @@ rotation of that step), the skill checks
 FeasibleMotion in two stages, and a feasible child (the cloud moved by ``T_o``) joins
 ``B_{t+1}``; a child bound for ``B_T`` joins it only when the last skill refuses not every
 desired transform from it (:meth:`~rpo_framework.interfaces.Skill.refuse_subgoal`: a pull
-cannot tilt), and the last step aims only at those it does not refuse. A feasible last step ends the search; the plan is read back along the parents.
-When a pass ends without a plan the search starts again at step 1, so new start clouds keep
+cannot tilt), and the last step aims only at those it does not refuse. A feasible last
+step ends the search; the plan is read back along the parents. When a pass ends without a plan the search starts again at step 1, so new start clouds keep
 entering the buffers, until the timeout.
 
 Samplers are asked for batches: the ``K_max`` pops of one step are grouped by node and each
@@ -157,9 +157,11 @@ def plan(
         steps: one :class:`StepSpec` per skeleton step.
         backend: handed to skills for FeasibleMotion (and to privileged samplers).
         k_max: maximum samples per step per pass.
-        dead_end_oversample: on the last step but one, ask the sampler for this many times
-            the proposals a node needs and keep first those whose child the last skill can
-            finish (not a dead end); 1: the proposals as they come.
+        dead_end_oversample: on the last step but one, ask the sampler for up to this many
+            times the proposals a node needs, in growing batches, until enough are in hand
+            from whose child the last skill can reach a goal pose; those come first. 1 (the
+            paper's algorithm): the proposals as they come. Tasks default to 32
+            (``planner.dead_end_oversample``).
         timeout_s: wall-clock budget; the search returns a failure when it is spent.
         rng: the only source of randomness (buffer pops; handed to samplers).
         progress: called after every step of every pass with a dict of counters.
