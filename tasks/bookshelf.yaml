@@ -36,6 +36,11 @@ skeleton:
 # models/joint_mask/ (cuboids up to 17 cm). 10-seed sweep (rpo run tasks/bookshelf.yaml
 # --seed S, S = 0-9; python benchmarks/task_sweep.py tasks/bookshelf.yaml runs them all, two
 # at a time):
+#   gat_cvae, 2026-12-25 at this version (dead ends dropped and the last step but one
+#     oversampled, 7934f62; benchmarks/results/task-sweep-2026-12-25-all-v3j): 8 of 10 again,
+#     the same seeds 3 and 4 failing the same way (the planner changes touch only the last
+#     two steps' search here), plans found for all ten (16.8 s median, max 67 s), 15
+#     replans; heuristic 3 of 10 (seeds 0, 2, 7), 7.8 s median, 20 replans.
 #   gat_cvae, 2026-12-25 with closed-loop retries (a look after every step; a step seen to
 #     have missed is tried again when the rest cannot mend it, or after the last step;
 #     0ebed98): 8 of 10 succeed (all but seeds 3 and 4: a pull 41 deg off its yaw, then a

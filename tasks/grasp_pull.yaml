@@ -10,7 +10,11 @@
 # trained on the v3 data), at the paper's prior N(0, I). 10-seed sweep on 2026-12-24
 # (rpo run tasks/grasp_pull.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
 # tasks/grasp_pull.yaml runs them all, two at a time):
-#   2026-12-25 at this version (first-hit contact refinement, level palms;
+#   2026-12-25 at this version (closed-loop retries, dead ends dropped, the last step but
+#   one oversampled; benchmarks/results/task-sweep-2026-12-25-all-v3j): gat_cvae 10 of 10,
+#   plans in 4.5 s median (max 5.2), no replan; heuristic 10 of 10, 1.8 s median (max 2.7),
+#   three replans.
+#   2026-12-25 before the retries (first-hit contact refinement, level palms;
 #   benchmarks/results/task-sweep-2026-12-25-three-v3f*): gat_cvae 9 of 10 (seed 7: the
 #   grasp-reorient set the box down 90 deg off), plans in 3.7 s median (max 5.2);
 #   heuristic 8 of 10 (seeds 3 and 6), 1.2 s median (max 4.4).

@@ -16,7 +16,11 @@
 # Until 2026-12-24 the learned grasp-reorient proposed no roll and this task ran the
 # heuristic. 10-seed sweep on 2026-12-24 (rpo run tasks/pull_grasp.yaml --seed S, S = 0-9;
 # python benchmarks/task_sweep.py tasks/pull_grasp.yaml runs them all, two at a time):
-#   2026-12-25 at this version (first-hit contact refinement, level palms;
+#   2026-12-25 at this version (closed-loop retries, dead ends dropped, the last step but
+#   one oversampled; benchmarks/results/task-sweep-2026-12-25-all-v3j): gat_cvae 10 of 10,
+#   plans in 4.2 s median (max 5.4), no replan; heuristic 10 of 10, 1.6 s median (max 5.0),
+#   one replan.
+#   2026-12-25 before the retries (first-hit contact refinement, level palms;
 #   benchmarks/results/task-sweep-2026-12-25-three-v3f*): gat_cvae 10 of 10, plans in 3.5 s
 #   median (max 5.2); heuristic 10 of 10, 1.4 s median (max 4.0), one replan.
 #   On 2026-12-24:

@@ -14,7 +14,11 @@
 # trained on the v3 data), at the paper's prior N(0, I). 10-seed sweep on 2026-12-24
 # (rpo run tasks/pull_grasp_pull.yaml --seed S, S = 0-9; python benchmarks/task_sweep.py
 # tasks/pull_grasp_pull.yaml runs them all, two at a time):
-#   2026-12-25 at this version (first-hit contact refinement, level palms;
+#   2026-12-25 at this version (closed-loop retries, dead ends dropped, the last step but
+#   one oversampled; benchmarks/results/task-sweep-2026-12-25-all-v3j): gat_cvae 10 of 10,
+#   plans in 4.3 s median (max 5.0), one replan; heuristic 10 of 10, 1.9 s median (max 8.2),
+#   three replans.
+#   2026-12-25 before the retries (first-hit contact refinement, level palms;
 #   benchmarks/results/task-sweep-2026-12-25-three-v3f*): gat_cvae 10 of 10, plans in 4.7 s
 #   median (max 7.2), one replan; heuristic 10 of 10, 3.0 s median (max 9.9), five replans.
 #   On 2026-12-24:
