@@ -80,3 +80,12 @@ def test_failed_run_exits_1(tmp_path):
     assert r.returncode == 1, r.stderr[-2000:]
     assert json.loads(r.stdout)["success"] is False
     assert "Traceback" not in r.stderr
+
+
+def test_a_goal_the_only_skill_cannot_reach_says_why_at_once(tmp_path):
+    """A lone pull asked to roll the box: no search, exit 1, and the reason on the console."""
+    task = task_file(tmp_path, skeleton=["pull_right"])  # grasp_pull's goal puts another face down
+    r = rpo("plan", str(task), "--out", str(tmp_path / "o"))
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert "pull_right cannot reach the goal from the start: subgoal is not planar" in " ".join(r.stdout.split())
+    assert "Traceback" not in r.stderr
