@@ -49,7 +49,7 @@ from typing import Any, Iterable, Sequence
 from ..errors import RpoError
 from ..trial import SUCCESS_CM, SUCCESS_DEG
 from .multistep_executors import run_multistep
-from .multistep_records import BUDGET_S, CSV_FIELDS, FIRST_SEED, TRIALS, trial_key, write_trials
+from .multistep_records import BUDGET_S, CSV_FIELDS, FIRST_SEED, TRIALS, job_key, trial_key, write_trials
 from .multistep_summary import summarise
 from .multistep_trials import make_jobs
 from .problems import SHAPES, SKELETONS, SKIPPED, shape_ranges, skeleton_skills
@@ -296,11 +296,6 @@ def multistep_command(*, skeletons: Iterable[str] | None = None, samplers: Itera
 
 def to_json(summary: dict[str, Any]) -> str:
     return json.dumps(_jsonable(summary), indent=2)
-
-
-def job_key(job: Any) -> tuple:
-    """The :func:`trial_key` of the record a job will give."""
-    return (str(job.shape), str(job.skeleton), str(job.spec.label), int(job.seed), job.noise is not None)
 
 
 def resumable_trials(out: Path, jobs: Sequence[Any]) -> list[dict[str, Any]]:

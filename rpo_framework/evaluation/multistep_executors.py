@@ -11,6 +11,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..errors import RpoError
+from .multistep_records import job_key, trial_key
 from .multistep_trials import MultistepJob, _base_record, run_trial
 from .single_step import run_pool
 
@@ -138,6 +139,6 @@ def run_multistep(jobs: Sequence[MultistepJob], *, workers: int = 2, executor: s
         _run_ray(jobs, address, workers, take)
     else:
         _run_local(jobs, workers, take)
-    rank = {(j.shape, j.skeleton, j.seed, j.spec.label): j.index for j in jobs}
-    records.sort(key=lambda r: rank.get((r["shape"], r["skeleton"], r["seed"], r["sampler"]), 0))
+    rank = {job_key(j): j.index for j in jobs}
+    records.sort(key=lambda r: rank.get(trial_key(r), 0))
     return records

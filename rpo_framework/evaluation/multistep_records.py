@@ -36,6 +36,11 @@ def trial_key(rec: dict[str, Any]) -> tuple:
     return (str(rec["shape"]), str(rec["skeleton"]), str(rec["sampler"]), int(rec["seed"]), bool(rec["noise"]))
 
 
+def job_key(job: Any) -> tuple:
+    """The :func:`trial_key` of the record a job (``MultistepJob``) will give."""
+    return (str(job.shape), str(job.skeleton), str(job.spec.label), int(job.seed), job.noise is not None)
+
+
 def _csv_value(v: Any) -> Any:
     if isinstance(v, (dict, list)):
         return json.dumps(_jsonable(v), sort_keys=isinstance(v, dict))
