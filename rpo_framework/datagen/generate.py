@@ -30,6 +30,7 @@ import numpy as np
 from .. import __version__
 from ..errors import RpoError
 from ..geometry import FACE_DOWN_RPY, transform_points
+from ..pools import stop_pool
 from ..trial import SUCCESS_CM, SUCCESS_DEG, SkillScene, TrialResult
 from .format import MASK_THRESHOLD, Sample, read_manifest, sha256_of, shard_bytes, write_bytes, write_manifest
 
@@ -355,12 +356,7 @@ def _run_local(args: list[tuple], workers: int, record: Callable, tick: Callable
         _drain(q, tick)
         ex.shutdown(wait=True)
     except BaseException:
-        procs = list(getattr(ex, "_processes", {}).values())
-        ex.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            proc.terminate()
-        for proc in procs:
-            proc.join(timeout=5)
+        stop_pool(ex)
         raise
 
 

@@ -42,6 +42,7 @@ import numpy as np
 
 from ..geometry import FACE_DOWN_RPY
 from ..errors import RpoError
+from ..pools import stop_pool
 from ..trial import SUCCESS_CM, SUCCESS_DEG, TrialResult
 from .problems import SINGLE_STEP_STREAM, SIZE_RANGE, novel_cuboid
 from .stats import wilson_interval
@@ -566,9 +567,10 @@ def single_step_command(skill: str, samplers: Iterable[str] | None = None, ablat
 def run_pool(fn: Callable[[Any], dict[str, Any]], jobs: Sequence[Any], workers: int,
              take: Callable[[dict[str, Any]], None]) -> None:
     """``take(fn(job))`` for every job: in this process with ``workers <= 1``, else on
-    ``workers`` spawned processes, in the order trials finish (an exception ``take``
-    raises cancels the jobs not yet started). The evaluations' results do not depend on
-    it: every trial is seeded from its own job."""
+    ``workers`` spawned processes, in the order trials finish. An exception (one that
+    ``take`` or a job raises, Ctrl-C, SIGTERM) stops the pool at once: the jobs not yet
+    started are cancelled and the running workers terminated (:func:`~rpo_framework.pools.stop_pool`).
+    The evaluations' results do not depend on it: every trial is seeded from its own job."""
     if workers <= 1:
         for job in jobs:
             take(fn(job))
@@ -582,5 +584,7 @@ def run_pool(fn: Callable[[Any], dict[str, Any]], jobs: Sequence[Any], workers: 
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in finished:
                 take(f.result())
-    finally:
-        ex.shutdown(wait=True, cancel_futures=True)
+    except BaseException:
+        stop_pool(ex)
+        raise
+    ex.shutdown(wait=True)
