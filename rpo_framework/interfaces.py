@@ -490,7 +490,11 @@ class Sampler(abc.ABC):
 
 
 class Precondition(abc.ABC):
-    """A cheap test on a node's cloud before any sampling (e.g. the object is on the table)."""
+    """A cheap test on a node's cloud before any sampling (e.g. the object is on the table).
+
+    A precondition is a function of the node's cloud and the step's context: the planner
+    checks the start once against the first step's preconditions and fails at once when
+    one refuses it (the start is the only node that step ever pops)."""
 
     name: ClassVar[str]
     #: The precondition's settings model (a :class:`~rpo_framework.settings.PluginSettings`);

@@ -170,7 +170,9 @@ def plan(
             the one nearest in rotation to each node's cloud.
 
     Returns:
-        A :class:`Plan`; ``found`` is False on timeout, with the statistics so far.
+        A :class:`Plan`; ``found`` is False on timeout, with the statistics so far, and at
+        once (with the reason) when the start fails a precondition of the first step or,
+        for a one-step skeleton, its skill refuses every goal pose.
     """
     if not steps:
         raise ValueError("the plan skeleton is empty")
@@ -193,6 +195,15 @@ def plan(
 
     last_skill = steps[-1].skill
     start = PlanNode(cloud=root)
+    # the start is the only node the first step ever pops: one that fails a precondition
+    # of it (a function of the cloud alone) fails every pass until the budget is spent
+    why = _failed_precondition(steps[0].preconditions, root,
+                               SampleContext(step=0, last=n_steps == 1, rng=rng, surfaces=surfaces or {},
+                                             surface_points=surface_points or {},
+                                             target_surface=steps[0].surface_after(root), backend=backend))
+    if why is not None:
+        stats.failures[FailureMode.PRECONDITION] += 1
+        return finish(False, None, f"the start fails a precondition of {steps[0].skill.name}: {why}")
     if n_steps == 1:
         start.final_subgoals, why = _reachable_subgoals(goals, root, last_skill)
         if not len(start.final_subgoals):

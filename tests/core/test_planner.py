@@ -256,3 +256,29 @@ def test_samples_stop_at_the_feasible_last_step():
     # an earlier step keeps all its pops: its feasible children all join the next buffer
     two = plan(cube_cloud(), T_des, specs(2), None, k_max=10, timeout_s=5, rng=np.random.default_rng(0))
     assert two.found and two.stats.samples_per_step == [10, 1]
+
+
+class _Never:
+    name = "never"
+
+    def __init__(self):
+        self.calls = 0
+
+    def check(self, cloud, context):
+        from rpo_framework.interfaces import PreconditionResult
+
+        self.calls += 1
+        return PreconditionResult(False, "object is nowhere near")
+
+
+def test_a_start_the_first_step_refuses_fails_at_once_with_the_preconditions_reason():
+    """The start is the only node the first step pops: a precondition that refuses it is
+    not asked again for the whole budget (before, every pass popped it K_max times)."""
+    never = _Never()
+    steps = [StepSpec(skill=PlanarSkill(), sampler=RandomPlanarSampler(), preconditions=[never]),
+             StepSpec(skill=PlanarSkill(), sampler=RandomPlanarSampler())]
+    result = plan(cube_cloud(), se2_transform(0.05, 0.0, 0.0), steps, None, k_max=10, timeout_s=10,
+                  rng=np.random.default_rng(0))
+    assert not result.found and not result.stats.timed_out
+    assert result.reason == "the start fails a precondition of planar: never: object is nowhere near"
+    assert never.calls == 1 and result.stats.samples == 0
