@@ -15,6 +15,7 @@ the misses split by whether the weaker palm held the object by more than the com
 
     python benchmarks/grip_slip.py --skill grasp_reorient --sampler gat_cvae --objects 10
     python benchmarks/grip_slip.py --skill pick_place --sampler heuristic --objects 4 --no-noise
+    python benchmarks/grip_slip.py --set guarded_press=true
 """
 
 from __future__ import annotations
@@ -27,11 +28,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
+from rpo_framework.errors import RpoError
 from rpo_framework.evaluation.single_step import problems
 from rpo_framework.geometry import geodesic_angle, invert
 from rpo_framework.registry import get_registry
 from rpo_framework.robot import palm_name
 from rpo_framework.trial import attempt, single_skill_task, skill_scene
+from rpo_framework.yaml_input import apply_overrides
 
 
 class PhaseLog:
@@ -78,15 +81,21 @@ def main() -> None:
     ap.add_argument("--objects", type=int, default=6, help="cuboids (2 start poses each)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--no-noise", action="store_true", help="only the noise-free cloud")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a skill setting (YAML value), e.g. --set guarded_press=true; repeatable")
     ap.add_argument("--weak-n", type=float, default=1.5,
                     help="N: a palm pressing less holds the object by the wrist compliance only")
     args = ap.parse_args()
+    try:
+        extra = apply_overrides({}, args.set)
+    except RpoError as exc:
+        raise SystemExit(str(exc)) from None
     reg = get_registry()
     stats = {noise: {"executed": 0, "reached": 0, "weak": 0, "weak_missed": 0, "firm_missed": 0}
              for noise in ((False,) if args.no_noise else (False, True))}
     for k, p in enumerate(problems(args.skill, objects=args.objects, poses=2, seed=args.seed)):
         for noise in stats:
-            skill = reg.create("skill", args.skill)
+            skill = reg.create("skill", args.skill, **extra)
             sampler = reg.create("sampler", args.sampler)
             task = single_skill_task(args.skill, p.size, p.start, sampler=args.sampler)
             task["perception"] = {"width": 320, "height": 240, "noise": {"enabled": noise}}
