@@ -20,6 +20,7 @@ from .pointcloud import (
     oriented_bounding_box,
     plane_fit,
     plane_noise,
+    point_scatter,
     segment_planes,
     with_support_face,
 )
@@ -61,6 +62,7 @@ __all__ = [
     "cloud_faces",
     "plane_fit",
     "plane_noise",
+    "point_scatter",
     "with_support_face",
     "from_pose7",
     "geodesic_angle",

@@ -228,21 +228,49 @@ def plane_noise(P, planes: list[Plane]) -> float:
     return float(np.sqrt(np.mean(res ** 2))) if len(res) else 0.0
 
 
+#: Neighbours of a point (on its own plane) whose local plane gives :func:`point_scatter`.
+SCATTER_NEIGHBOURS = 12
+#: :func:`plane_fit` takes a plane's scatter for depth noise when the point scatter is at
+#: least this share of it (noisy cuboids: 0.8-0.95; clean cylinders and bottles: 0.25-0.3).
+NOISE_SHARE = 0.5
+
+
+def point_scatter(P, planes: list[Plane], k: int = SCATTER_NEIGHBOURS) -> float:
+    """RMS distance (m) of the planes' inliers to the plane of their ``k`` nearest fellow
+    inliers, corrected for that fit (``sqrt(k / (k - 3))``): the cloud's noise at the scale
+    of a few millimetres. Depth noise scatters points as much there as over a whole face; a
+    curved surface cut into planes (a cylinder's or a bottle's side) is smooth there and
+    scatters only over the face (:func:`plane_noise`)."""
+    sq, n = 0.0, 0
+    for pl in planes:
+        Q = P[pl.indices]
+        if len(Q) < k:
+            continue
+        _, nb = cKDTree(Q).query(Q, k=k)
+        N = Q[nb] - Q[nb].mean(axis=1, keepdims=True)
+        smallest = np.linalg.svd(N, compute_uv=False)[:, 2]
+        sq += float(np.sum(smallest ** 2)) / (k - 3)
+        n += len(Q)
+    return float(np.sqrt(sq / n)) if n else 0.0
+
+
 def plane_fit(P, planes: list[Plane], distance: float = 0.005) -> float:
     """Share of the points of ``P`` the ``planes`` explain.
 
     On a clean cloud that is the planes' inliers (:func:`segment_planes`: within
     ``distance`` and a normal within 30 degrees). On a noisy one (inliers scattered with an
-    RMS over a third of ``distance``, :func:`plane_noise`) the per-point normals are noise
-    and the inlier band is too narrow, so a point counts when it lies within three times that
-    RMS of a plane, whatever its normal: a cuboid scanned with depth noise is still a cuboid
-    (its planes are found within 1-3 degrees and a millimetre), not a cloud to replace by
-    its bounding box, which the noise inflates by 1-4 cm."""
+    RMS over a third of ``distance``, :func:`plane_noise`, and as much at the scale of a few
+    millimetres, :func:`point_scatter`) the per-point normals are noise and the inlier band
+    is too narrow, so a point counts when it lies within three times that RMS of a plane,
+    whatever its normal: a cuboid scanned with depth noise is still a cuboid (its planes are
+    found within 1-3 degrees and a millimetre), not a cloud to replace by its bounding box,
+    which the noise inflates by 1-4 cm. A clean curved cloud, whose planes scatter as widely
+    but smoothly, is judged by its inliers as a clean one (a bottle's side is no face)."""
     P = _as_cloud(P)
     if not len(P) or not planes:
         return 0.0
     rms = plane_noise(P, planes)
-    if 3.0 * rms <= distance:
+    if 3.0 * rms <= distance or point_scatter(P, planes) < NOISE_SHARE * rms:
         return sum(len(p.indices) for p in planes) / len(P)
     d = np.min(np.abs(P @ np.array([pl.normal for pl in planes]).T + np.array([pl.offset for pl in planes])), axis=1)
     return float(np.mean(d <= 3.0 * rms))

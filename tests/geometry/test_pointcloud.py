@@ -194,3 +194,30 @@ def test_object_surface_keeps_the_planes_of_a_noisy_box(posed_box):
     S = rng.normal(size=(1500, 3))
     S = 0.05 * S / np.linalg.norm(S, axis=1, keepdims=True) + rng.normal(0.0, 0.0025, (1500, 3))
     assert not np.array_equal(object_surface(S).points, S)
+
+
+def test_a_clean_bottle_is_no_set_of_faces_though_its_planes_scatter_like_noise():
+    """A bottle's side cut into planes scatters about 2 mm from them, as depth noise on a
+    box does, but smoothly: at the scale of a few millimetres its points lie on a surface
+    (point_scatter well under half of plane_noise), so it is judged by the planes' inliers
+    and replaced by its bounding box, as before depth noise was allowed for. A noisy box
+    scatters as much at that scale as over its faces and keeps them."""
+    import trimesh
+
+    from rpo_framework.geometry import cloud_faces, plane_fit, plane_noise, point_scatter
+    from rpo_framework.scene import Bottle, object_mesh
+
+    mesh = object_mesh(Bottle(type="bottle", radius=0.03, height=0.1364, neck_radius=0.0133, neck_height=0.0356))
+    pts, _ = trimesh.sample.sample_surface_even(mesh, 4000, seed=1)
+    P = np.asarray(pts)[np.asarray(pts)[:, 2] > mesh.bounds[0, 2] + 1e-4] + [0.4, 0.0, 0.17]  # the bottom unseen
+    planes = segment_planes(P, estimate_normals(P))
+    assert len(planes) >= 4 and plane_noise(P, planes) > 0.005 / 3  # scattered like noise over the planes
+    assert point_scatter(P, planes) < 0.5 * plane_noise(P, planes)
+    assert plane_fit(P, planes) < 0.85 and cloud_faces(P) == []
+    assert not np.array_equal(object_surface(P).points, P)  # its bounding box
+
+    rng = np.random.default_rng(5)
+    box = box_cloud(rng) + rng.normal(0.0, 0.0025, (2000, 3))
+    box_planes = segment_planes(box, estimate_normals(box))
+    assert point_scatter(box, box_planes) > 0.8 * plane_noise(box, box_planes)
+    assert len(cloud_faces(box)) >= 4
