@@ -231,7 +231,7 @@ def plane_noise(P, planes: list[Plane]) -> float:
 #: Neighbours of a point (on its own plane) whose local plane gives :func:`point_scatter`.
 SCATTER_NEIGHBOURS = 12
 #: :func:`plane_fit` takes a plane's scatter for depth noise when the point scatter is at
-#: least this share of it (noisy cuboids: 0.8-0.95; clean cylinders and bottles: 0.25-0.3).
+#: least this share of it (noisy cuboids: 0.9-0.96; clean cylinders and bottles: 0.25-0.35).
 NOISE_SHARE = 0.5
 
 
